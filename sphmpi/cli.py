@@ -4,6 +4,8 @@
     sphmpi validate [--resolution N] [--p-inf PA] [--set ...] [--out DIR]
     sphmpi campaign run CAMPAIGN.toml [--ranks N] [--jobs J] [--out DIR]
     sphmpi campaign aggregate DIR
+    sphmpi chart KIND ...        (sphmpi/charts/: one module per figure kind)
+    sphmpi study KIND ...        (sphmpi/study/: method studies via the campaign runner)
 
 Exit codes, the same for every command: 0 done, 2 bad input or usage,
 3 numerically unstable (status "unstable" in summary.json), 4 interrupted
@@ -28,6 +30,7 @@ from mpi4py import MPI
 from sphmpi import __version__
 from sphmpi.campaign import add_campaign_parser, cmd_campaign
 from sphmpi.config import Config, ConfigError, build_config, load_config
+from sphmpi.plugins import add_family_parser
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNSTABLE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4
 STATUS_EXIT = {"done": EXIT_OK, "unstable": EXIT_UNSTABLE, "interrupted": EXIT_INTERRUPTED}
@@ -67,6 +70,10 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--p-inf", type=float, default=None, help="driving pressure [Pa]")
     common(val)
     add_campaign_parser(sub, _Parser)
+    add_family_parser(sub, "chart", "sphmpi.charts",
+                      "draw a figure (PNG, plus its numbers as CSV/netCDF)", _Parser)
+    add_family_parser(sub, "study", "sphmpi.study",
+                      "run a method study through the campaign runner", _Parser)
     return p
 
 
@@ -237,11 +244,13 @@ def main(argv: list[str] | None = None) -> int:
     from sphmpi.log import ensure_mpi, get_logger
 
     args = _parser().parse_args(argv)
-    if args.command != "campaign":
+    if args.command in ("run", "validate"):
         ensure_mpi()
     log = get_logger()
     commands = {"run": cmd_run, "validate": cmd_validate, "campaign": cmd_campaign}
     try:
+        if args.command in ("chart", "study"):
+            return args.family_module.run(args, log)
         return commands[args.command](args, log)
     except ConfigError as exc:
         # every rank reads the same input, so every rank stops here; rank 0 says why
