@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 KERNELS = ("wendland_c2", "cubic_spline", "lucy")
-WALLS = ("dynamic", "fixed_density")
+WALLS = ("dynamic", "fixed_density", "adami")
 BOUNDARIES = ("pressure", "fixed_shell")
 SYMMETRIES = ("none", "half", "quarter", "auto")
 
@@ -83,16 +83,30 @@ class SphConfig:
     wall: str = "dynamic"
     gradient_correction: str = "lattice"
     delta: float = 0.0
+    # instability detector (sphmpi.solver.UnstableRun): bounds on the liquid density
+    # [rho0] and on its kinetic energy [P_inf pi R0^2, the far field's work on the cavity]
+    min_density: float = 0.5
+    max_density: float = 2.0
+    max_kinetic_energy: float = 2.0
 
 
 @dataclass(frozen=True)
 class TimeConfig:
-    """Time stepping: fixed dt in seconds or "cfl"; end time or "auto"."""
+    """Time stepping: fixed dt in seconds or "cfl"; end time or "auto".
+
+    ``t_end = "auto"`` stops once the scene's observables are captured: the
+    collapse (t_c) is detected and, with a wall, the wall probe pressure has
+    decayed after its last peak, i.e. its excess over P_inf has stayed below
+    ``decay_fraction`` of the peak's excess for ``auto_margin`` t_c. Without a
+    wall it stops at t_c (1 + auto_margin). No collapse by ``max_time_factor``
+    Rayleigh-Plesset times: status ``no_collapse``.
+    """
 
     dt: float | str = "cfl"
     cfl: float = 0.25
     t_end: float | str = "auto"
-    auto_margin: float = 0.3
+    auto_margin: float = 0.1
+    decay_fraction: float = 0.1
     max_time_factor: float = 3.0
 
 
@@ -204,18 +218,36 @@ OPTIONS: dict[str, dict[str, Option]] = {
             'physics.kernels.lattice_gradient_factor) or "none"',
             lambda v: v in ("lattice", "none")),
         "wall": Option("", f"must be one of {', '.join(WALLS)} (dynamic: wall density from "
-                       "the continuity equation; fixed_density: the paper's)",
+                       "the continuity equation; fixed_density: the paper's; adami: pressure "
+                       "extrapolated from the liquid, free-slip, Adami et al. 2012)",
                        lambda v: v in WALLS),
+        "min_density": Option(
+            "rho0", "must be in (0, 1) (a liquid density below this stops the run as "
+            "unstable)", lambda v: _pos(v) and v < 1, "it is a fraction of rho0, e.g. 0.5"),
+        "max_density": Option(
+            "rho0", "must be in (1, 100] (a liquid density above this stops the run as "
+            "unstable)", lambda v: _pos(v) and 1 < v <= 100, "it is a multiple of rho0, e.g. 2"),
+        "max_kinetic_energy": Option(
+            "P_inf pi R0^2", "must be in (0, 1000] (liquid kinetic energy above this many "
+            "times the far field's work on the empty cavity stops the run as unstable)",
+            lambda v: _pos(v) and v <= 1000),
     },
     "time": {
         "dt": Option("s", 'must be "cfl" or a time step in (0, 1e-6] s',
                      lambda v: v == "cfl" or (_pos(v) and v <= 1e-6),
                      "the paper's step is 1e-10"),
-        "cfl": Option("1", "must be in (0, 1]", lambda v: _pos(v) and v <= 1),
+        "cfl": Option("1", "must be in (0, 2] (above ~0.5 runs may go unstable: see "
+                      "docs/stability.png)", lambda v: _pos(v) and v <= 2),
         "t_end": Option("s", 'must be "auto" or an end time in (0, 1] s',
                         lambda v: v == "auto" or (_pos(v) and v <= 1)),
         "auto_margin": Option("t_c", "must be in [0, 5] collapse times",
-                              lambda v: _is_real(v) and 0 <= v <= 5),
+                              lambda v: _is_real(v) and 0 <= v <= 5,
+                              "t_end = auto stops this long after the collapse and the "
+                              "last loud wall pressure"),
+        "decay_fraction": Option("1", "must be in (0, 1)",
+                                 lambda v: _pos(v) and v < 1,
+                                 "the wall pressure has decayed when its excess over "
+                                 "P_inf stays below this fraction of the peak's"),
         "max_time_factor": Option("t_RP", "must be in (1, 100] Rayleigh-Plesset times",
                                   lambda v: _pos(v) and 1 < v <= 100),
     },
@@ -365,6 +397,11 @@ def _check_consistency(cfg: Config) -> None:
         raise ConfigError("scene.symmetry = 'quarter' needs the free collapse (standoff = "
                           "\"none\"): a wall breaks the up-down symmetry; use 'half'")
     support = cfg.sph.h_over_dl * (1.0 if cfg.sph.kernel == "lucy" else 2.0)
+    if support <= 1.0:
+        # no lattice neighbour lies strictly inside the support: no forces at all
+        raise ConfigError(f"sph.h_over_dl = {cfg.sph.h_over_dl} with kernel {cfg.sph.kernel}: "
+                          f"the support ({support:g} dL) reaches no neighbour particle; use "
+                          "h_over_dl > 1 (the paper's is 1.3)")
     if (s.liquid_radius - 1.0) * s.resolution < 3 * support:
         raise ConfigError(f"scene.liquid_radius = {s.liquid_radius}: the liquid ring must be at "
                           f"least three kernel supports thick at resolution {s.resolution}")

@@ -7,7 +7,9 @@ was measured ~25% slower (register spills). The order of one step:
 1. ``kick_drift``   half kick, drift, prediction (numerics.integrator)
 2. if a particle moved more than skin/2: migrate, re-balance, new halo and
    Verlet list (parallel.slabs); otherwise refresh the ghosts
-3. ``update_eos``   Tait pressure and sound speed of the predicted density
+3. ``update_eos``   Tait pressure and sound speed of the predicted density;
+   with sph.wall = "adami" the wall pressure extrapolated from the liquid
+   (numerics.wall, one more ghost exchange)
 4. ``compute_rates`` continuity + momentum over the half list (paper Eqs 3-4)
 5. ``final_kick``
 6. far-field ring velocity from the fitted sink strength (scene.boundary)
@@ -44,6 +46,7 @@ from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, final_kick, k
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list,
                                         max_displacement2, sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import SlabDomain, balanced_cuts
 from sphmpi.physics.eos import tait_b
 from sphmpi.physics.kernels import lattice_gradient_factor
@@ -72,8 +75,29 @@ def checkpoint_interval(value: int | str) -> tuple[int, float]:
     return int(value), 0.0
 
 
+#: reason codes of :class:`UnstableRun` (``summary.json`` ``instability.reason``)
+INSTABILITY_REASONS = ("non_finite", "density_bounds", "left_domain", "through_wall",
+                       "kinetic_energy")
+
+
 class UnstableRun(RuntimeError):
-    """The run went numerically unstable; the message says what and where."""
+    """The run went numerically unstable.
+
+    ``reason`` is one of :data:`INSTABILITY_REASONS`; ``step`` and ``time`` [s]
+    say when it was detected, ``x``, ``y`` [m] where (the liquid particle that
+    shows it worst; NaN if its position is not finite); the message says what.
+    """
+
+    def __init__(self, reason: str, message: str, step: int, time: float, x: float,
+                 y: float) -> None:
+        super().__init__(message)
+        assert reason in INSTABILITY_REASONS, reason
+        self.reason, self.step, self.time, self.x, self.y = reason, step, time, x, y
+
+    def record(self) -> dict[str, float | int | str]:
+        """The ``instability`` table of summary.json (SI units)."""
+        return {"reason": self.reason, "step": self.step, "time": self.time, "x": self.x,
+                "y": self.y, "message": str(self)}
 
 
 class ParticleCountError(RuntimeError):
@@ -93,8 +117,12 @@ class RunState:
     peak_wall_pressure_time: float = math.nan
     n_rebuilds: int = 0
     collapse_time: float = math.nan
+    #: last time [s] the wall probe pressure's excess over P_inf was at least
+    #: time.decay_fraction of the peak's (the automatic end waits for quiet after it)
+    last_loud_time: float = math.nan
     status: str = "running"
     message: str = ""
+    instability: dict | None = None
 
 
 class Simulation:
@@ -116,6 +144,10 @@ class Simulation:
         self.grad_scale = (1.0 / lattice_gradient_factor(cfg.sph.kernel, cfg.sph.h_over_dl)
                            if cfg.sph.gradient_correction == "lattice" else 1.0)
         self.grids: ProbeGrids = make_probe_grids(self.geo, cfg.mirror_planes)
+        self.wall: AdamiWall | None = (
+            AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
+                      cfg.sph.c0, self.b, self.geo.rho_init)
+            if cfg.sph.wall == "adami" else None)
         # reported quantities are those of the full scene
         self.symmetry_factor = 2 ** len(cfg.mirror_planes)
         self.state = RunState()
@@ -160,6 +192,7 @@ class Simulation:
                  "initial_void_area": st.initial_void_area,
                  "peak_wall_pressure": st.peak_wall_pressure,
                  "peak_wall_pressure_time": st.peak_wall_pressure_time,
+                 "last_loud_time": st.last_loud_time,
                  "n_rebuilds": st.n_rebuilds, "n_rebalances": dom.n_rebalances,
                  "n_particles": self.n_particles, "n_liquid": self.n_liquid,
                  "version": __version__}
@@ -186,6 +219,7 @@ class Simulation:
         st.initial_void_area = float(s["initial_void_area"])
         st.peak_wall_pressure = float(s["peak_wall_pressure"])
         st.peak_wall_pressure_time = float(s["peak_wall_pressure_time"])
+        st.last_loud_time = float(s.get("last_loud_time", math.nan))
         st.n_rebuilds = int(s["n_rebuilds"])
         dom.n_rebalances = int(s["n_rebalances"])
         st.series = {k: [float(v) for v in ck.series[k]] for k in SERIES}
@@ -208,10 +242,13 @@ class Simulation:
         ps, geo, sph = self.ps, self.geo, self.cfg.sph
         n = ps.n_total
         update_eos(ps.rhoe, ps.p, ps.pob2, ps.cs, n, sph.rho0, sph.c0, self.b)
+        if self.wall is not None:
+            self.wall.apply(ps, self.nlist, self.domain)
         compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
                       self.nlist.pair_start, self.nlist.pair_j, n, geo.kernel_code, geo.h,
                       geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
-                      self.grad_scale, sph.delta * geo.h * sph.c0)
+                      self.grad_scale, sph.delta * geo.h * sph.c0,
+                      ps.kind if self.wall is not None else None)  # adami: free-slip
 
     def _next_dt(self) -> float:
         t = self.cfg.time
@@ -240,6 +277,28 @@ class Simulation:
         self.ring_inner_radius = self.domain.min(
             ring_inner_radius(ps.x, ps.y, ps.kind, ps.n_local))
 
+    def _worst_liquid(self, score: np.ndarray) -> tuple[float, float, float, int]:
+        """(score, x [m], y [m], pid) of the owned liquid particle with the largest
+        ``score`` (shape (n_local,)) over all ranks (collective: call on every rank)."""
+        ps = self.ps
+        nl = ps.n_local
+        s = np.where(ps.kind[:nl] == LIQUID, score, -np.inf)
+        local = (-math.inf, math.nan, math.nan, -1)
+        if nl and np.isfinite(s).any():
+            i = int(np.nanargmax(np.where(np.isfinite(s), s, -np.inf)))
+            local = (float(s[i]), float(ps.x[i]), float(ps.y[i]), int(ps.pid[i]))
+        if self.domain.size == 1:
+            return local
+        return max(self.domain.comm.allgather(local), key=lambda t: t[0])
+
+    def _unstable(self, reason: str, what: str, score: np.ndarray) -> UnstableRun:
+        """UnstableRun located at the worst particle by ``score`` (collective)."""
+        _, x, y, pid = self._worst_liquid(score)
+        st = self.state
+        return UnstableRun(reason, f"{what} at step {st.step}, t = {st.time:.4e} s; worst "
+                           f"liquid particle {pid} at x = {x:.3e} m, y = {y:.3e} m",
+                           st.step, st.time, x, y)
+
     def _check_positions(self) -> None:
         """Unstable if a liquid particle is not finite, outside the shell or through
         the wall (checked at each rebuild, which a blow-up triggers at once)."""
@@ -247,19 +306,24 @@ class Simulation:
         nl = ps.n_local
         x, y = ps.x[:nl], ps.y[:nl]
         liquid = ps.kind[:nl] == LIQUID
-        outer = geo.liquid_radius + geo.shell
-        bad = liquid & ~(np.isfinite(x) & np.isfinite(y) & (x * x + y * y < outer * outer)
-                         & (y > geo.wall_y - geo.shell))
-        local = ""
-        if bad.any():
-            i = int(np.nonzero(bad)[0][0])
-            local = (f"liquid particle {ps.pid[i]} left the liquid domain (outside the shell "
-                     f"or through the wall) at step {self.state.step}: x = {x[i]:.3e} m, "
-                     f"y = {y[i]:.3e} m")
+        finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(ps.vx[:nl]) \
+            & np.isfinite(ps.vy[:nl]) & np.isfinite(ps.rho[:nl])
+        with np.errstate(invalid="ignore"):
+            outside = np.sqrt(x * x + y * y) - (geo.liquid_radius + geo.shell)
+            below = (geo.wall_y - geo.shell) - y  # > 0: through the wall
+        flags = np.array([np.any(liquid & ~finite), np.any(liquid & finite & (below >= 0)),
+                          np.any(liquid & finite & (outside >= 0))], float)
         if self.domain.size > 1:
-            local = max(self.domain.comm.allgather(local))
-        if local:
-            raise UnstableRun(local)
+            flags = self.domain.max(flags)
+        if flags[0]:
+            raise self._unstable("non_finite", "non-finite liquid particle values",
+                                 (~finite).astype(float))
+        if flags[1]:
+            raise self._unstable("through_wall", "liquid went through the wall",
+                                 np.where(finite, below, -np.inf))
+        if flags[2]:
+            raise self._unstable("left_domain", "liquid left the liquid domain (outside "
+                                 "the far-field shell)", np.where(finite, outside, -np.inf))
 
     def _maybe_rebuild(self) -> None:
         ps = self.ps
@@ -366,6 +430,9 @@ class Simulation:
         st = self.state
         if p > st.peak_wall_pressure:
             st.peak_wall_pressure, st.peak_wall_pressure_time = p, st.time
+        p_inf = self.cfg.scene.p_inf
+        if p - p_inf >= self.cfg.time.decay_fraction * (st.peak_wall_pressure - p_inf):
+            st.last_loud_time = st.time
 
     def record(self) -> dict[str, float]:
         d = self.diagnostics()
@@ -376,33 +443,64 @@ class Simulation:
         self._check_stability(d)
         return d
 
+    def kinetic_energy_bound(self) -> float:
+        """Largest physical liquid kinetic energy [J/m]: sph.max_kinetic_energy times the
+        work P_inf pi R0^2 the far field can do on the empty cavity (full scene, per
+        unit depth), plus the initial kinetic energy."""
+        s = self.cfg.scene
+        ke0 = self.state.series["kinetic_energy"][0] if self.state.series["kinetic_energy"] \
+            else 0.0
+        return (self.cfg.sph.max_kinetic_energy * s.p_inf * math.pi * s.cavity_radius**2
+                + (ke0 if math.isfinite(ke0) else 0.0))
+
     def _check_stability(self, d: dict[str, float]) -> None:
-        rho0 = self.cfg.sph.rho0
+        """Unstable if the diagnostics ``d`` (of :meth:`diagnostics`, global values) show
+        non-finite values, a liquid density outside [sph.min_density, sph.max_density]
+        rho0 or a kinetic energy above :meth:`kinetic_energy_bound` (collective)."""
+        ps, sph = self.ps, self.cfg.sph
+        nl = ps.n_local
+        rho0 = sph.rho0
         if not all(math.isfinite(d[k]) for k in ("max_speed", "min_density", "max_density",
                                                   "kinetic_energy")):
-            raise UnstableRun(f"non-finite particle values at step {self.state.step}")
-        if d["min_density"] < 0.5 * rho0 or d["max_density"] > 2.0 * rho0:
-            ps = self.ps
-            liquid = ps.kind[: ps.n_local] == LIQUID
-            rho = np.where(liquid, ps.rho[: ps.n_local], rho0)
-            i = int(np.argmax(np.abs(rho - rho0))) if ps.n_local else 0
-            local = (abs(rho[i] - rho0) if ps.n_local else -1.0,
-                     f"liquid density {rho[i]:.4g} kg/m^3 outside [0.5, 2] rho0 at step "
-                     f"{self.state.step}, x = {ps.x[i]:.3e} m, y = {ps.y[i]:.3e} m"
-                     if ps.n_local else "")
-            worst = max(self.domain.comm.allgather(local)) if self.domain.size > 1 else local
-            raise UnstableRun(worst[1])
+            finite = np.isfinite(ps.x[:nl]) & np.isfinite(ps.y[:nl]) & np.isfinite(
+                ps.vx[:nl]) & np.isfinite(ps.vy[:nl]) & np.isfinite(ps.rho[:nl])
+            raise self._unstable("non_finite", "non-finite liquid particle values",
+                                 (~finite).astype(float))
+        lo, hi = sph.min_density * rho0, sph.max_density * rho0
+        if d["min_density"] < lo or d["max_density"] > hi:
+            rho = ps.rho[:nl]
+            worst = d["min_density"] if lo - d["min_density"] > d["max_density"] - hi \
+                else d["max_density"]
+            raise self._unstable(
+                "density_bounds", f"liquid density {worst:.4g} kg/m^3 ({worst / rho0:.3g} rho0) "
+                f"outside [{sph.min_density:g}, {sph.max_density:g}] rho0 (sph.min_density, "
+                "sph.max_density)", np.maximum(lo - rho, rho - hi))
+        bound = self.kinetic_energy_bound()
+        if d["kinetic_energy"] > bound:
+            s = self.cfg.scene
+            work = s.p_inf * math.pi * s.cavity_radius**2
+            raise self._unstable(
+                "kinetic_energy", f"liquid kinetic energy {d['kinetic_energy']:.4g} J/m = "
+                f"{d['kinetic_energy'] / work:.3g} P_inf pi R0^2 exceeds "
+                f"sph.max_kinetic_energy = {sph.max_kinetic_energy:g} P_inf pi R0^2 (more than "
+                f"the far field can supply; max speed {d['max_speed']:.4g} m/s)",
+                ps.vx[:nl] ** 2 + ps.vy[:nl] ** 2)
 
     # -- the loop ---------------------------------------------------------------
     def end_time(self) -> float:
-        """Current end time [s]: fixed, or t_c (1 + margin) once collapsed, else the bound."""
+        """Current end time [s]: t_end if fixed; with "auto", before the collapse the
+        bound max_time_factor t_RP, after it the end of a quiet interval of
+        auto_margin t_c after the collapse and (with a wall) after the last loud
+        wall pressure (see TimeConfig), never beyond the bound."""
         t = self.cfg.time
         if t.t_end != "auto":
             return float(t.t_end)
+        bound = t.max_time_factor * self.t_rp
         tc = self.state.collapse_time  # updated by record()
-        if math.isfinite(tc):
-            return tc * (1.0 + t.auto_margin)
-        return t.max_time_factor * self.t_rp
+        if not math.isfinite(tc):
+            return bound
+        last = max(tc, self.state.last_loud_time) if self.cfg.has_wall else tc
+        return min(last + t.auto_margin * tc, bound)
 
     def run(self, progress: Callable[[RunState, float, float], None] | None = None,
             snapshot: Callable[["Simulation"], None] | None = None) -> dict:
@@ -466,6 +564,7 @@ class Simulation:
         except UnstableRun as exc:
             st.status = "unstable"
             st.message = str(exc)
+            st.instability = exc.record()
         wall = wallclock.perf_counter() - t_start
         return self.summary(wall, st.step - steps_at_start)
 
@@ -508,6 +607,7 @@ class Simulation:
             "message": st.message,
             "version": __version__,
             "final_time": st.time,
+            **({"instability": st.instability} if st.instability else {}),
         }
 
     def series_arrays(self) -> dict[str, np.ndarray]:
