@@ -9,6 +9,7 @@ runs once wired into ``sphmpi.cli``.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import json
 import math
@@ -25,9 +26,10 @@ import pytest
 import xarray as xr
 
 from sphmpi.campaign import check_case, load_campaign, main, parse_campaign
-from sphmpi.campaign.cube import characteristic_pressure
+from sphmpi.campaign.cube import aggregate, characteristic_pressure
+from sphmpi.campaign.results import instability_reason
 from sphmpi.campaign.runner import CampaignLock
-from sphmpi.config import load_config
+from sphmpi.config import build_config, load_config
 
 REPO = Path(__file__).resolve().parents[1]
 SMOKE = REPO / "campaigns" / "smoke.toml"
@@ -95,6 +97,9 @@ REFERENCE_SCALARS = ["collapse_time_reference", "peak_wall_pressure_reference",
 # ============================================================================ validation
 
 
+#: the axes of a valid one-case campaign, for the [[variant]] entries of BAD
+_AXES = 'standoff = [0.6]\np_inf = [5e7]\nresolution = [10]'
+
 BAD = [
     ("missing-axis", 'standoff = [0.6]\np_inf = [5e7]', ["needs 'resolution'"]),
     ("typo-key", 'standof = [0.6]\np_inf = [5e7]\nresolution = [10]',
@@ -122,6 +127,28 @@ BAD = [
      ["patch 1", "matches no case"]),
     ("bad-ranks", 'ranks = 0\nstandoff = [0.6]\np_inf = [5e7]\nresolution = [10]',
      ["campaign.ranks"]),
+    ("empty-p-inf", 'standoff = []\np_inf = []\nresolution = [10]', ["campaign.p_inf", "empty"]),
+    # the method-variant axis
+    ("variant-bad-name", f'{_AXES}\n[[variant]]\nname = "a b"', ["variant 1", "name = 'a b'"]),
+    ("variant-no-name", f'{_AXES}\n[[variant]]\nsph.alpha = 1.0', ["variant 1", "name = None"]),
+    ("variant-duplicate", f'{_AXES}\n[[variant]]\nname = "x"\n[[variant]]\nname = "x"',
+     ["variant name 'x'", "more than once"]),
+    ("variant-unknown-key", f'{_AXES}\n[[variant]]\nname = "x"\nkernel = "lucy"',
+     ["unknown key 'kernel' in variant 'x'", "sph.kernel"]),
+    ("variant-unknown-setting", f'{_AXES}\n[[variant]]\nname = "x"\nsph.kernal = "lucy"',
+     ["'sph.kernal' in variant 'x'", "did you mean 'kernel'"]),
+    ("variant-unknown-section", f'{_AXES}\n[[variant]]\nname = "x"\nsp.kernel = "lucy"',
+     ["unknown key 'sp' in variant 'x'", "did you mean 'sph'"]),
+    ("variant-axis", f'{_AXES}\n[[variant]]\nname = "x"\nscene.resolution = 20',
+     ["scene.resolution in variant 'x'", "campaign axis"]),
+    ("variant-bad-value", f'{_AXES}\n[[variant]]\nname = "x"\nsph.alpha = 9',
+     ["case nowall_p50MPa_r10 (variant 'x')", "sph.alpha"]),
+    ("variant-bad-preset", f'{_AXES}\n[[variant]]\nname = "x"\npreset = "papr"',
+     ["variant 'x'", "did you mean 'paper'"]),
+    ("variant-not-array", f'{_AXES}\n[variant]\nname = "x"', ["array of tables"]),
+    ("patch-unknown-variant", f'{_AXES}\n[[variant]]\nname = "x"\n[[variant]]\nname = "y"\n'
+                              '[[patch]]\nwhere = {variant = "z"}\ntime.cfl = 0.1',
+     ["patch 1", "where.variant = 'z' names no variant", "x, y"]),
 ]
 
 
@@ -188,6 +215,147 @@ def test_patch_applies_to_matching_cases_only() -> None:
     assert cfl == {"nowall_p50MPa_r10": 0.2, "g0.6_p50MPa_r10": 0.2, "g1.2_p50MPa_r10": 0.25}
 
 
+# ============================================================================ variants
+
+
+def _ids(text: str) -> dict[str, str]:
+    return {c.name: c.id for c in parse_campaign(text).cases}
+
+
+def _expected_id(layers: dict) -> str:
+    """A case id computed without the campaign machinery: SHA-256 of the resolved config."""
+    cfg = build_config(layers).to_dict()
+    for section, key in (("output", "dir"), ("output", "progress_seconds")):
+        cfg[section].pop(key)
+    text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def test_no_variant_means_one_default_variant_same_names_and_ids() -> None:
+    text = SMOKE.read_text()
+    camp = parse_campaign(text)
+    assert camp.variant_names == ("default",)
+    assert {c.variant for c in camp.cases} == {"default"}
+    # ids are the hash of the resolved configuration alone, as before the variant axis
+    for case in camp.cases:
+        want = _expected_id({"scene": {"liquid_radius": 3.0, "standoff": case.standoff,
+                                       "p_inf": case.p_inf, "resolution": case.resolution}})
+        assert case.id == want, case.name
+    # one explicit, empty variant: the same cases, unprefixed names, same ids
+    assert _ids(text + '[[variant]]\nname = "default"\n') == _ids(text)
+    # several variants: prefixed names; a variant's ids equal those of the campaign with
+    # its settings as fixed tables (the id depends on the settings, not on how they came)
+    two = text + ('[[variant]]\nname = "default"\n[[variant]]\nname = "visc"\n'
+                  "sph.alpha = 1.0\n")
+    ids = _ids(two)
+    assert ids == {**{f"default_{n}": i for n, i in _ids(text).items()},
+                   **{f"visc_{n}": i for n, i in _ids(text + "[sph]\nalpha = 1.0\n").items()}}
+    assert len(set(ids.values())) == 6
+
+
+def test_variant_layering_order() -> None:
+    # defaults -> campaign preset -> fixed tables -> variant preset -> variant settings
+    # -> matching patches -> axes
+    text = SMALL.format(name="layers", standoffs="0.6, 1.2",
+                        extra="[sph]\nalpha = 0.7\n[time]\ncfl = 0.3\n").replace(
+        "ranks = 1", 'ranks = 1\npreset = "paper"')
+    text += ('[[variant]]\nname = "plain"\n'
+             '[[variant]]\nname = "mixed"\npreset = "paper"\nsph.kernel = "cubic_spline"\n'
+             'time.dt = "cfl"\n'
+             '[[patch]]\nwhere = {variant = "mixed", standoff = 0.6}\nsph.kernel = "lucy"\n'
+             '[[patch]]\nwhere = {variant = ["plain", "mixed"], standoff = "none"}\n'
+             "time.cfl = 0.1\n")
+    camp = parse_campaign(text)
+    assert camp.variant_names == ("plain", "mixed")
+    got = {c.name: (c.config.sph.kernel, c.config.sph.alpha, c.config.time.dt,
+                    c.config.time.cfl, c.config.scene.boundary, c.config.scene.standoff)
+           for c in camp.cases}
+    assert got == {
+        # campaign preset (lucy, dt 1e-10, fixed shell), fixed tables over it (alpha, cfl)
+        "plain_nowall_p50MPa_r10": ("lucy", 0.7, 1e-10, 0.1, "fixed_shell", "none"),
+        "plain_g0.6_p50MPa_r10": ("lucy", 0.7, 1e-10, 0.3, "fixed_shell", 0.6),
+        "plain_g1.2_p50MPa_r10": ("lucy", 0.7, 1e-10, 0.3, "fixed_shell", 1.2),
+        # the variant's preset over the fixed tables (alpha 1), its settings over its
+        # preset (kernel, dt), a patch over the variant (lucy at 0.6), the axes last
+        "mixed_nowall_p50MPa_r10": ("cubic_spline", 1.0, "cfl", 0.1, "fixed_shell", "none"),
+        "mixed_g0.6_p50MPa_r10": ("lucy", 1.0, "cfl", 0.3, "fixed_shell", 0.6),
+        "mixed_g1.2_p50MPa_r10": ("cubic_spline", 1.0, "cfl", 0.3, "fixed_shell", 1.2),
+    }
+    assert camp.case(0.6, 5e7, 10, "mixed").config.sph.kernel == "lucy"
+    with pytest.raises(KeyError):
+        camp.case(0.6, 5e7, 10)  # two variants: say which
+
+
+def test_reference_only_campaign() -> None:
+    text = SMALL.format(name="refs", standoffs="", extra="").replace(
+        "p_inf = [5e7]", "p_inf = [5e6, 5e7]")
+    camp = parse_campaign(text + '[[variant]]\nname = "a"\n[[variant]]\nname = "b"\n'
+                                 "sph.alpha = 1.0\n")
+    assert camp.standoffs == ()
+    assert [c.name for c in camp.cases] == ["a_nowall_p5MPa_r10", "a_nowall_p50MPa_r10",
+                                            "b_nowall_p5MPa_r10", "b_nowall_p50MPa_r10"]
+    assert all(c.reference for c in camp.cases)
+
+
+def test_cube_of_missing_variant_cases(tmp_path: Path) -> None:
+    # aggregation without any run: the variant dimension, descriptions, all missing/NaN,
+    # and a campaign of reference cases only (standoff dimension of length 0) writes
+    text = SMALL.format(name="miss", standoffs="", extra="")
+    text += ('[[variant]]\nname = "b"\ndescription = "second in the file"\n'
+             '[[variant]]\nname = "a"\n')
+    (tmp_path / "campaign.toml").write_text(text)
+    path, _ = aggregate(tmp_path)
+    with xr.open_dataset(path) as cube:
+        assert cube.sizes["variant"] == 2 and cube.sizes["standoff"] == 0
+        assert cube["variant"].values.tolist() == ["b", "a"]  # file order, not sorted
+        assert cube["variant_description"].values.tolist() == ["second in the file", ""]
+        assert cube["status_reference"].values.ravel().tolist() == ["missing", "missing"]
+        assert np.isnan(cube["core_seconds_reference"].values).all()
+        assert cube["collapse_time"].dims == ("variant", "standoff", "p_inf", "resolution")
+
+
+def test_instability_reason_from_summary() -> None:
+    assert instability_reason({"status": "unstable", "instability": {
+        "reason": "density_bounds", "step": 12, "time": 1e-7, "x": 0.0, "y": 1e-5}}) \
+        == "density_bounds"
+    assert instability_reason({"status": "unstable"}) == ""  # an older solver: no entry
+    assert instability_reason({"instability": None}) == ""
+    assert instability_reason(None) == ""
+
+
+@pytest.mark.slow
+def test_variant_cube_runs(tmp_path: Path) -> None:
+    # two variants x (reference + gamma 1.2): every variable has the leading variant
+    # dimension, the ratio uses the same variant's reference, cost = run's numbers
+    extra = ('[[variant]]\nname = "default"\n[[variant]]\nname = "visc"\n'
+             'description = "alpha 1"\nsph.alpha = 1.0\n')
+    f = write_campaign(tmp_path / "v.toml", "var", "1.2", extra)
+    out = tmp_path / "var"
+    r = campaign("run", f, "--out", out)
+    assert r.returncode == 0, r.stderr
+    camp = load_campaign(f)
+    with xr.open_dataset(out / "cube.nc") as cube:
+        assert cube["variant"].values.tolist() == ["default", "visc"]
+        for name, var in cube.data_vars.items():
+            assert var.dims[0] == "variant", name
+        assert (cube["status"].values == "done").all()
+        assert (cube["instability_reason"].values == "").all()
+        for v in ("default", "visc"):
+            c = cube.sel(variant=v).squeeze()
+            case = camp.case(1.2, 5e7, 10, v)
+            assert c["case_name"].item() == f"{v}_g1.2_p50MPa_r10"
+            s = json.loads((out / "cases" / case.dirname / "summary.json").read_text())
+            assert s["config"]["sph"]["alpha"] == (1.0 if v == "visc" else 0.1)
+            assert c["collapse_time"].item() == pytest.approx(s["collapse_time"])
+            assert c["core_seconds"].item() == pytest.approx(s["wall_seconds"] * s["ranks"])
+            assert c["particle_steps"].item() == s["n_particles"] * s["n_steps"]
+            assert c["collapse_time_ratio"].item() == pytest.approx(
+                c["collapse_time"].item() / c["collapse_time_reference"].item())
+        # the viscosity changes the collapse: the variants are really different runs
+        t = cube["collapse_time"].squeeze().values
+        assert t[0] != t[1]
+
+
 def test_characteristic_pressure() -> None:
     # p_c = c0 sqrt(rho0 P_inf): 105 MPa for water at 5 MPa
     assert characteristic_pressure(5e6, 1000.0, 1484.0) == pytest.approx(1.0493e8, rel=1e-4)
@@ -224,8 +392,10 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
 def test_smoke_cube_is_complete_and_finite(smoke_run: tuple[Path, float]) -> None:
     out, _ = smoke_run
     with xr.open_dataset(out / "cube.nc") as cube:
-        assert dict(cube.sizes) == {"standoff": 2, "p_inf": 1, "resolution": 1,
+        assert dict(cube.sizes) == {"variant": 1, "standoff": 2, "p_inf": 1, "resolution": 1,
                                     "time": cube.sizes["time"]}
+        assert cube["variant"].values.tolist() == ["default"]
+        cube = cube.squeeze("variant", drop=True)
         assert cube["standoff"].values.tolist() == [0.6, 1.2]
         assert (cube["status"].values == "done").all()
         assert (cube["status_reference"].values == "done").all()
@@ -344,6 +514,7 @@ def test_failing_case_others_complete_exit_1(tmp_path: Path) -> None:
     assert r.returncode == 1, r.stderr
     assert "g0.6_p50MPa_r10 no_collapse" in r.stderr
     with xr.open_dataset(out / "cube.nc") as cube:
+        cube = cube.squeeze("variant", drop=True)
         bad = cube.sel(standoff=0.6).squeeze()
         good = cube.sel(standoff=1.2).squeeze()
         assert bad["status"].item() == "no_collapse"
@@ -399,7 +570,7 @@ def test_snakemake_workflow_gives_the_same_cube(smoke_run: tuple[Path, float],
                        capture_output=True, text=True, timeout=300, cwd=REPO)
     assert r.returncode == 0, r.stdout + r.stderr
     ours, _ = smoke_run
-    timing = ["wall_seconds", "wall_seconds_reference"]
+    timing = ["wall_seconds", "wall_seconds_reference", "core_seconds", "core_seconds_reference"]
     with xr.open_dataset(ours / "cube.nc") as a, xr.open_dataset(out / "cube.nc") as b:
         assert (b["status"].values == "done").all()
         assert a.attrs["campaign_toml"] == b.attrs["campaign_toml"]

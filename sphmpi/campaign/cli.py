@@ -38,9 +38,10 @@ from sphmpi.config import ConfigError
 from .results import check_case
 from .runner import (EXIT_FAILED, EXIT_OK, EXIT_USAGE, CampaignLock, CampaignRunner,
                      default_mpiexec, prepare_directory)
-from .spec import CampaignError, load_campaign
+from .spec import Campaign, CampaignError, load_campaign
 
-__all__ = ["DEFAULT_ROOT", "add_campaign_parser", "cmd_campaign", "main"]
+__all__ = ["DEFAULT_ROOT", "add_campaign_parser", "cmd_campaign", "main", "print_dry_run",
+           "run_campaign"]
 
 #: default parent of campaign directories: ``out/campaigns/<name>``
 DEFAULT_ROOT = Path("out") / "campaigns"
@@ -119,18 +120,70 @@ def _cmd_run(args: argparse.Namespace, log: logging.Logger) -> int:
         raise CampaignError(f"--mpiexec '{args.mpiexec or mpiexec[0]}': no such program")
     out = Path(args.out) if args.out else DEFAULT_ROOT / campaign.name
     if args.dry_run:
-        for case in campaign.cases:
-            chk = check_case(case, out / "cases" / case.dirname)
-            print(f"{case.name:24s} {case.id}  ranks {case.ranks}  "
-                  f"{out / 'cases' / case.dirname}  {chk.status}"
-                  + (f" ({chk.message})" if chk.message and not chk.ok else ""))
+        print_dry_run(campaign, out)
         return EXIT_OK
+    return run_campaign(campaign, out, args.jobs, log, mpiexec, args.progress_seconds)
+
+
+def print_dry_run(campaign: Campaign, out: Path) -> None:
+    """Print every case: name, id, ranks, directory and status (``--dry-run``).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The expanded campaign.
+    out : pathlib.Path
+        Its directory (need not exist).
+    """
+    width = max(24, *(len(c.name) for c in campaign.cases))
+    if len(campaign.variants) > 1:
+        print(f"{len(campaign.cases)} cases, {len(campaign.variants)} variants: "
+              + ", ".join(campaign.variant_names))
+    for case in campaign.cases:
+        chk = check_case(case, out / "cases" / case.dirname)
+        print(f"{case.name:{width}s} {case.id}  ranks {case.ranks}  "
+              f"{out / 'cases' / case.dirname}  {chk.status}"
+              + (f" ({chk.message})" if chk.message and not chk.ok else ""))
+
+
+def run_campaign(campaign: Campaign, out: Path, jobs: int, log: logging.Logger,
+                 mpiexec: list[str] | None = None, progress_seconds: float = 60.0) -> int:
+    """Run the incomplete cases of ``campaign`` in ``out`` and write ``out/cube.nc``.
+
+    What ``sphmpi campaign run`` does after validating its arguments; the
+    method studies (``sphmpi study ...``) call it too.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated campaign.
+    out : pathlib.Path
+        The campaign directory (created if missing).
+    jobs : int
+        Cases run at once.
+    log : logging.Logger
+        Progress and errors.
+    mpiexec : list of str or None
+        The MPI launcher (default :func:`default_mpiexec`).
+    progress_seconds : float
+        A progress line at least this often [s].
+
+    Returns
+    -------
+    int
+        0 every case complete, 1 some case not (or no cube), 4 interrupted.
+
+    Raises
+    ------
+    CampaignError
+        ``out`` is unusable or in use by another runner.
+    """
     prepare_directory(campaign, out)
     from .cube import aggregate
 
     with CampaignLock(out):
-        runner = CampaignRunner(campaign, out, args.jobs, log, mpiexec=mpiexec,
-                                progress_seconds=args.progress_seconds)
+        runner = CampaignRunner(campaign, out, jobs, log, mpiexec=mpiexec,
+                                progress_seconds=progress_seconds)
         rc = runner.run()
         try:
             path, cube = aggregate(out, campaign=campaign)

@@ -1,9 +1,21 @@
 """Aggregate a campaign's cases into one xarray/netCDF result cube, ``cube.nc``.
 
-Dimensions: ``standoff`` (gamma = d/R0 of the wall cases, float), ``p_inf``
-[Pa], ``resolution`` (R0/dL) and ``time`` (for the histories). The no-wall
-reference cases (``scene.standoff = "none"``, which is not a float) have
-their own variables, suffixed ``_reference``, on (``p_inf``, ``resolution``).
+Dimensions: ``variant`` (the method variants, string coordinate in file
+order, with ``variant_description``; one ``default`` for a campaign without
+``[[variant]]``), ``standoff`` (gamma = d/R0 of the wall cases, float),
+``p_inf`` [Pa], ``resolution`` (R0/dL) and ``time`` (for the histories). Every
+variable has the leading ``variant`` dimension. The no-wall reference cases
+(``scene.standoff = "none"``, which is not a float) have their own variables,
+suffixed ``_reference``, on (``variant``, ``p_inf``, ``resolution``).
+
+Cost
+----
+Per case: ``wall_seconds`` [s] (the run's own clock, from summary.json),
+``core_seconds`` = wall_seconds x ranks [s], ``particle_steps`` =
+n_particles x n_steps [1], ``n_particles``, ``n_steps``. ``status`` holds the
+summary status (done, unstable, no_collapse, failed, ...) and, for unstable
+runs, ``instability_reason`` the detector's reason from summary.json
+(``instability.reason``; "" when absent).
 
 Characteristic pressure
 -----------------------
@@ -29,7 +41,7 @@ Histories
 ``wall_probe_pressure``, ``equivalent_radius_ratio`` and ``jet_speed`` of
 every case are linearly interpolated on a common **normalised** time axis
 t / t_inf, where t_inf is the collapse time of the no-wall reference case of
-the same (p_inf, resolution); the axis has 1001 points from 0 to the latest
+the same (variant, p_inf, resolution); the axis has 1001 points from 0 to the latest
 normalised end time of any case (rounded up to 0.05). Outside a case's
 simulated time span, or when its reference case is not complete, the
 history is NaN.
@@ -53,7 +65,7 @@ import xarray as xr
 from sphmpi import __version__
 from sphmpi.io import atomic_path
 
-from .results import CaseCheck, check_case
+from .results import CaseCheck, check_case, instability_reason
 from .spec import Campaign, Case, CampaignError, parse_campaign
 
 __all__ = ["CUBE_FILE", "N_TIME", "aggregate", "build_cube", "characteristic_pressure",
@@ -79,7 +91,12 @@ _SCALARS: dict[str, tuple[str, str]] = {
     "peak_wall_pressure_time": ("s", "time of the peak wall pressure"),
     "max_jet_speed": ("m s-1", "largest downward liquid speed on the axis inside the initial "
                                "cavity"),
+    "rayleigh_plesset_collapse_time": ("s", "2D Rayleigh-Plesset collapse time (paper Eq 6, "
+                                            "r_inf = R_S) to R = 0.1 R0, the radius at which "
+                                            "the void area is 1% of its initial value"),
     "wall_seconds": ("s", "wall-clock time of the run"),
+    "core_seconds": ("s", "cost of the run: wall_seconds x MPI ranks"),
+    "particle_steps": ("1", "cost of the run: n_particles x n_steps"),
     "n_particles": ("1", "number of SPH particles (liquid and boundary)"),
     "n_steps": ("1", "number of time steps"),
 }
@@ -172,8 +189,13 @@ def git_commit() -> str:
 def _num(summary: dict[str, Any] | None, key: str) -> float:
     if summary is None:
         return math.nan
+    if key == "core_seconds":
+        return _num(summary, "wall_seconds") * _num(summary, "ranks")
+    if key == "particle_steps":
+        return _num(summary, "n_particles") * _num(summary, "n_steps")
     v = summary.get(key)
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
 
 
 def _load_history(case_dir: Path, cavity_radius: float) -> dict[str, np.ndarray]:
@@ -207,27 +229,35 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
     xarray.Dataset
         The cube described in the module docstring.
     """
+    V = len(campaign.variants)
     S, P, R = len(campaign.standoffs), len(campaign.p_infs), len(campaign.resolutions)
-    wall = {k: np.full((S, P, R), np.nan) for k in _SCALARS}
-    ref = {k: np.full((P, R), np.nan) for k in _SCALARS}
-    text_keys = ("status", "status_message", "case_name", "case_id")
-    wall_txt = {k: np.full((S, P, R), "", dtype=object) for k in text_keys}
-    ref_txt = {k: np.full((P, R), "", dtype=object) for k in text_keys}
-    p_c_case = np.full((S, P, R), np.nan)
-    histories: dict[tuple[int, int, int], dict[str, np.ndarray]] = {}  # i = -1: reference
+    wall = {k: np.full((V, S, P, R), np.nan) for k in _SCALARS}
+    ref = {k: np.full((V, P, R), np.nan) for k in _SCALARS}
+    text_keys = ("status", "status_message", "instability_reason", "case_name", "case_id")
+    wall_txt = {k: np.full((V, S, P, R), "", dtype=object) for k in text_keys}
+    ref_txt = {k: np.full((V, P, R), "", dtype=object) for k in text_keys}
+    p_c_case = np.full((V, S, P, R), np.nan)
+    p_c = np.full((V, P), np.nan)
+    # (v, i, j, k) -> history; i = -1: the reference
+    histories: dict[tuple[int, int, int, int], dict[str, np.ndarray]] = {}
+    names = campaign.variant_names
 
-    def index(case: Case) -> tuple[int, int, int]:
+    def index(case: Case) -> tuple[int, int, int, int]:
         i = -1 if case.reference else campaign.standoffs.index(float(case.standoff))
-        return i, campaign.p_infs.index(case.p_inf), campaign.resolutions.index(case.resolution)
+        return (names.index(case.variant), i, campaign.p_infs.index(case.p_inf),
+                campaign.resolutions.index(case.resolution))
 
     for case in campaign.cases:
         case_dir = directory / "cases" / case.dirname
         check: CaseCheck = check_case(case, case_dir)
-        i, j, k = index(case)
+        v, i, j, k = index(case)
+        p_c[v, j] = characteristic_pressure(case.p_inf, case.config.sph.rho0,
+                                            case.config.sph.c0)
         num, txt = (ref, ref_txt) if i < 0 else (wall, wall_txt)
-        at = (j, k) if i < 0 else (i, j, k)
+        at = (v, j, k) if i < 0 else (v, i, j, k)
         txt["status"][at] = check.status
         txt["status_message"][at] = check.message
+        txt["instability_reason"][at] = instability_reason(check.summary)
         txt["case_name"][at] = case.name
         txt["case_id"][at] = case.id
         if not check.ok:
@@ -235,51 +265,49 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
         for key in _SCALARS:
             num[key][at] = _num(check.summary, key)
         if i >= 0:
-            p_c_case[at] = characteristic_pressure(case.p_inf, case.config.sph.rho0,
-                                                   case.config.sph.c0)
+            p_c_case[at] = p_c[v, j]
         try:
-            histories[(i, j, k)] = _load_history(case_dir, case.config.scene.cavity_radius)
+            histories[(v, i, j, k)] = _load_history(case_dir, case.config.scene.cavity_radius)
         except (OSError, ValueError, KeyError) as exc:  # checked above; a race at most
             txt["status"][at] = "incomplete"
             txt["status_message"][at] = f"timeseries.nc cannot be read: {exc}"
             for key in _SCALARS:
                 num[key][at] = math.nan
 
-    t_inf = ref["collapse_time"]  # (P, R)
+    t_inf = ref["collapse_time"]  # (V, P, R)
     # common normalised time axis
-    ends = [h["time"][-1] / t_inf[j, k] for (i, j, k), h in histories.items()
-            if h["time"].size and math.isfinite(t_inf[j, k]) and t_inf[j, k] > 0]
+    ends = [h["time"][-1] / t_inf[v, j, k] for (v, i, j, k), h in histories.items()
+            if h["time"].size and math.isfinite(t_inf[v, j, k]) and t_inf[v, j, k] > 0]
     t_max = math.ceil(max(ends) * 20.0 - 1e-9) / 20.0 if ends else 1.5
     axis = np.linspace(0.0, t_max, n_time)
-    hist_wall = {n: np.full((S, P, R, n_time), np.nan) for n in _HISTORIES}
-    hist_ref = {n: np.full((P, R, n_time), np.nan) for n in _HISTORIES}
-    for (i, j, k), h in histories.items():
-        tau = t_inf[j, k]
+    hist_wall = {n: np.full((V, S, P, R, n_time), np.nan) for n in _HISTORIES}
+    hist_ref = {n: np.full((V, P, R, n_time), np.nan) for n in _HISTORIES}
+    for (v, i, j, k), h in histories.items():
+        tau = t_inf[v, j, k]
         if not (math.isfinite(tau) and tau > 0) or h["time"].size < 2:
             continue
         x = h["time"] / tau
         for name in _HISTORIES:
             if name in h:
                 y = np.interp(axis, x, h[name], left=np.nan, right=np.nan)
-                (hist_ref[name][j, k] if i < 0 else hist_wall[name][i, j, k])[:] = y
+                (hist_ref[name][v, j, k] if i < 0 else hist_wall[name][v, i, j, k])[:] = y
 
     base = campaign.cases[0].config
-    p_c = characteristic_pressure(np.asarray(campaign.p_infs, dtype=float), base.sph.rho0,
-                                  base.sph.c0)
-    dims3, dims2 = ("standoff", "p_inf", "resolution"), ("p_inf", "resolution")
+    dims3 = ("variant", "standoff", "p_inf", "resolution")
+    dims2 = ("variant", "p_inf", "resolution")
     data: dict[str, xr.Variable] = {}
     for key, (units, long_name) in _SCALARS.items():
         data[key] = xr.Variable(dims3, wall[key], _attrs(units, long_name))
         data[f"{key}_reference"] = xr.Variable(
             dims2, ref[key], _attrs(units, _REFERENCE_LONG.get(key, long_name + " (no wall)")))
     data["collapse_time_ratio"] = xr.Variable(
-        dims3, wall["collapse_time"] / t_inf[None, :, :],
+        dims3, wall["collapse_time"] / t_inf[:, None, :, :],
         _attrs("1", "collapse time with the wall over the no-wall collapse time, "
-                    "t_gamma/t_inf (same p_inf and resolution)"))
+                    "t_gamma/t_inf (same variant, p_inf and resolution)"))
     data["characteristic_pressure"] = xr.Variable(
-        ("p_inf",), p_c, _attrs("Pa", "characteristic Rayleigh-collapse pressure p_c = c0 "
-                                      "sqrt(rho0 P_inf)", formula=CHARACTERISTIC_PRESSURE,
-                                rho0=base.sph.rho0, c0=base.sph.c0))
+        ("variant", "p_inf"), p_c,
+        _attrs("Pa", "characteristic Rayleigh-collapse pressure p_c = c0 sqrt(rho0 P_inf)",
+               formula=CHARACTERISTIC_PRESSURE, rho0=base.sph.rho0, c0=base.sph.c0))
     data["peak_wall_pressure_ratio"] = xr.Variable(
         dims3, wall["peak_wall_pressure"] / p_c_case,
         _attrs("1", "peak wall pressure over the characteristic pressure p_c = c0 "
@@ -288,6 +316,8 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
     txt_long = {"status": "case status: done, missing, failed, incomplete, stale, unstable "
                           "or no_collapse",
                 "status_message": "why a case is not done (empty when done)",
+                "instability_reason": "why an unstable run was stopped (summary.json "
+                                      "instability.reason, e.g. density_bounds; empty if none)",
                 "case_name": "readable case name", "case_id": "case id (hash of its resolved "
                                                               "configuration)"}
     for key in text_keys:
@@ -302,6 +332,12 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
             _attrs(units, _HISTORY_REFERENCE_LONG[name] + ", against t/t_inf"))
 
     coords = {
+        "variant": xr.Variable(("variant",), np.asarray(names, dtype=object),
+                               {"long_name": "method variant ([[variant]] name of the "
+                                             "campaign file, in file order)"}),
+        "variant_description": xr.Variable(
+            ("variant",), np.asarray([v.description for v in campaign.variants], dtype=object),
+            {"long_name": "method variant description"}),
         "standoff": xr.Variable(("standoff",), np.asarray(campaign.standoffs, dtype=float),
                                 _attrs("1", "stand-off gamma = d/R0: distance of the cavity "
                                             "centre to the wall over the cavity radius")),
@@ -312,8 +348,8 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
                                   _attrs("1", "resolution R0/dL (cavity radius over the "
                                               "particle spacing)")),
         "time": xr.Variable(("time",), axis, _attrs(
-            "1", "time over the no-wall collapse time t_inf of the same p_inf and resolution, "
-                 "t/t_inf", axis="T")),
+            "1", "time over the no-wall collapse time t_inf of the same variant, p_inf and "
+                 "resolution, t/t_inf", axis="T")),
     }
     n_done = int((wall_txt["status"] == "done").sum() + (ref_txt["status"] == "done").sum())
     attrs = {
@@ -334,11 +370,11 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
         "n_cases": len(campaign.cases),
         "n_cases_done": n_done,
         "time_normalisation": "histories are on t/t_inf, t_inf = collapse_time_reference of "
-                              "the same (p_inf, resolution)",
+                              "the same (variant, p_inf, resolution)",
         "characteristic_pressure": CHARACTERISTIC_PRESSURE,
         "reference_cases": "the *_reference variables are the no-wall cases "
-                           "(scene.standoff = \"none\") of each (p_inf, resolution); their "
-                           "probe sits at the cavity centre",
+                           "(scene.standoff = \"none\") of each (variant, p_inf, "
+                           "resolution); their probe sits at the cavity centre",
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
@@ -377,13 +413,17 @@ def aggregate(directory: str | Path, output: str | Path | None = None,
     cube = build_cube(campaign, d)
     out = Path(output) if output is not None else d / CUBE_FILE
     encoding: dict[str, dict[str, Any]] = {}
-    for name, var in cube.variables.items():
+    for name, var in list(cube.variables.items()):
         if name in cube.coords:
             encoding[name] = {"_FillValue": None}
+            if var.dtype == object:
+                encoding[name]["dtype"] = str
         elif var.dtype.kind == "f":
             encoding[name] = {"_FillValue": np.nan}
         elif var.dtype == object:
             encoding[name] = {"dtype": str}
+            if var.size == 0:  # netCDF4 cannot assign an empty object array to a VLEN str
+                cube[name] = var.astype(str)
     with atomic_path(out) as tmp:
         cube.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
     return out, cube

@@ -28,7 +28,8 @@ from sphmpi.io import read_summary
 
 from .spec import Case
 
-__all__ = ["GOOD", "CaseCheck", "RUNNER_FILE", "check_case", "last_error_line"]
+__all__ = ["GOOD", "CaseCheck", "RUNNER_FILE", "check_case", "instability_reason",
+           "last_error_line"]
 
 #: the one status of a complete, valid case
 GOOD = "done"
@@ -83,6 +84,24 @@ def last_error_line(log_path: Path, limit: int = 300) -> str:
     errors = [ln for ln in lines if "ERROR" in ln or "error:" in ln or "Error" in ln]
     line = (errors or lines or [""])[-1]
     return line if len(line) <= limit else line[:limit - 3] + "..."
+
+
+def instability_reason(summary: dict[str, Any] | None) -> str:
+    """The detector's reason of an unstable run, ``summary["instability"]["reason"]``.
+
+    Parameters
+    ----------
+    summary : dict or None
+        A parsed ``summary.json``.
+
+    Returns
+    -------
+    str
+        E.g. ``"density_bounds"``; "" when the summary has no such entry.
+    """
+    inst = summary.get("instability") if isinstance(summary, dict) else None
+    reason = inst.get("reason") if isinstance(inst, dict) else None
+    return str(reason) if reason else ""
 
 
 def _runner_record(case_dir: Path) -> dict[str, Any] | None:

@@ -284,7 +284,7 @@ class CampaignRunner:
             chk = checks[case.dirname]
             self._state["cases"][case.dirname] = {
                 "name": case.name, "id": case.id, "dir": f"{CASES}/{case.dirname}",
-                "standoff": case.standoff, "p_inf": case.p_inf, "resolution": case.resolution,
+                "variant": case.variant, "standoff": case.standoff, "p_inf": case.p_inf, "resolution": case.resolution,
                 "ranks": case.ranks, "status": chk.status, "message": chk.message,
                 "runs": int(old.get("runs", 0)) if isinstance(old.get("runs"), int) else 0,
                 **{k: old[k] for k in ("returncode", "started", "finished", "seconds")
@@ -398,10 +398,11 @@ class CampaignRunner:
         todo = [c for c in camp.cases if not checks[c.dirname].ok]
         n_total, n_skip = len(camp.cases), len(camp.cases) - len(todo)
         cores = os.cpu_count() or 1
-        self.log.info(f"campaign {camp.name}: {n_total} cases ({len(camp.p_infs)} p_inf x "
-                      f"{len(camp.resolutions)} resolution x ({len(camp.standoffs)} stand-offs "
-                      f"+ no-wall reference)), {n_skip} already complete, {len(todo)} to run, "
-                      f"{self.jobs} at a time on {camp.ranks} rank(s) each; in {self.out}")
+        variants = f"{len(camp.variants)} variants x " if len(camp.variants) > 1 else ""
+        self.log.info(f"campaign {camp.name}: {n_total} cases ({variants}{len(camp.p_infs)} "
+                      f"p_inf x {len(camp.resolutions)} resolution x ({len(camp.standoffs)} "
+                      f"stand-offs + no-wall reference)), {n_skip} already complete, "
+                      f"{len(todo)} to run, {self.jobs} at a time on {camp.ranks} rank(s) each; in {self.out}")
         if self.jobs * camp.ranks > cores:
             self.log.warning(f"{self.jobs} jobs x {camp.ranks} ranks = "
                              f"{self.jobs * camp.ranks} processes on {cores} cores")

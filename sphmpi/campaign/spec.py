@@ -16,14 +16,29 @@ A campaign file is TOML::
     [time]                        # [output] (except output.dir) and [parallel]
     auto_margin = 0.3
 
+    [[variant]]                   # optional: method variants, a fourth axis
+    name = "paper"                # [A-Za-z0-9_.-]+, unique (the cube's variant coordinate)
+    preset = "paper"              # optional preset, applied under this variant's settings
+    description = "the paper's method"   # optional, free text
+    sph.alpha = 1.0               # any section.key of the fixed tables
+
     [[patch]]                     # optional: extra settings for some cases only
-    where = { standoff = 0.0 }    # axis -> value or list of values (all must match)
+    where = { standoff = 0.0 }    # axis (or variant) -> value or list of values (all match)
     time.cfl = 0.1
 
-The matrix is expanded into :class:`Case` objects, one per (standoff, p_inf,
-resolution), plus for every (p_inf, resolution) the no-wall reference case
-(``scene.standoff = "none"``) whose collapse time t_inf normalises the
-collapse time t_gamma of the wall cases. Every case's settings are resolved
+The matrix is expanded into :class:`Case` objects, one per (variant,
+standoff, p_inf, resolution), plus for every (variant, p_inf, resolution)
+the no-wall reference case (``scene.standoff = "none"``) whose collapse time
+t_inf normalises the collapse time t_gamma of the wall cases.
+``standoff = []`` gives the reference cases only.
+
+Layering of a case's settings (later wins): sphmpi defaults -> campaign
+``preset`` -> the fixed tables -> the variant's ``preset`` -> the variant's
+settings -> every matching ``[[patch]]`` (in file order) -> the axes. With no
+``[[variant]]`` the campaign has the one variant ``default`` (no settings),
+so its cases, names and ids are those of a campaign file without variants.
+With more than one variant the case names get the variant as a prefix,
+``paper_g1.2_p5MPa_r40``. Every case's settings are resolved
 and validated with :func:`sphmpi.config.build_config` when the campaign is
 loaded, i.e. before anything runs; bad input raises :class:`CampaignError`
 (a :class:`~sphmpi.config.ConfigError`) with one line naming the file, the
@@ -49,25 +64,30 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
 from sphmpi.config import PRESETS, SECTIONS, Config, ConfigError, build_config
 from sphmpi.io import config_to_toml
 
-__all__ = ["AXES", "NO_WALL", "Campaign", "CampaignError", "Case", "IGNORED_KEYS",
-           "identity_settings", "load_campaign", "parse_campaign"]
+__all__ = ["AXES", "DEFAULT_VARIANT", "NO_WALL", "Campaign", "CampaignError", "Case",
+           "IGNORED_KEYS", "Variant", "identity_settings", "load_campaign", "parse_campaign"]
 
 #: the matrix axes, in the order of the cube's dimensions
 AXES: tuple[str, ...] = ("standoff", "p_inf", "resolution")
 #: scene.standoff of the no-wall reference cases
 NO_WALL = "none"
+#: the name of the one variant of a campaign without [[variant]] tables
+DEFAULT_VARIANT = "default"
 #: (section, key) pairs that do not change a run's results: not part of a case's identity
 IGNORED_KEYS: frozenset[tuple[str, str]] = frozenset({("output", "dir"),
                                                       ("output", "progress_seconds")})
 
 _CAMPAIGN_KEYS = ("name", "description", "ranks", "preset", *AXES)
+_VARIANT_KEYS = ("name", "preset", "description")
+#: top-level tables of a campaign file that are not fixed settings
+_TABLES = ("campaign", "patch", "variant")
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -111,9 +131,12 @@ def _fmt_pressure(p: float) -> str:
     return f"{p:g}Pa"
 
 
-def _case_name(standoff: float | str, p_inf: float, resolution: int) -> str:
+def _case_name(standoff: float | str, p_inf: float, resolution: int,
+               variant: str | None = None) -> str:
+    """``g1.2_p5MPa_r40``, ``nowall_p5MPa_r40``; ``paper_g1.2_p5MPa_r40`` with a variant."""
     g = "nowall" if standoff == NO_WALL else f"g{float(standoff):g}"
-    return f"{g}_p{_fmt_pressure(p_inf)}_r{resolution}"
+    name = f"{g}_p{_fmt_pressure(p_inf)}_r{resolution}"
+    return f"{variant}_{name}" if variant else name
 
 
 @dataclass(frozen=True)
@@ -138,6 +161,8 @@ class Case:
     config : sphmpi.config.Config
         The validated configuration (its ``output.dir`` is a placeholder: the
         runner passes ``--out``).
+    variant : str
+        Name of the method variant (``"default"`` without ``[[variant]]``).
     """
 
     id: str
@@ -147,10 +172,11 @@ class Case:
     resolution: int
     ranks: int
     config: Config
+    variant: str = DEFAULT_VARIANT
 
     @property
     def reference(self) -> bool:
-        """True for the no-wall reference case of its (p_inf, resolution)."""
+        """True for the no-wall reference case of its (variant, p_inf, resolution)."""
         return self.standoff == NO_WALL
 
     @property
@@ -210,6 +236,32 @@ def _same(a: Any, b: Any) -> bool:
 
 
 @dataclass(frozen=True)
+class Variant:
+    """One method variant of a campaign (a ``[[variant]]`` table).
+
+    Attributes
+    ----------
+    name : str
+        ``[A-Za-z0-9_.-]+``, unique in the campaign.
+    description : str
+        Free text ("" if none).
+    preset : str or None
+        A :data:`sphmpi.config.PRESETS` name applied under ``settings``.
+    settings : dict
+        Section -> key -> value, applied after the campaign's fixed tables.
+    """
+
+    name: str
+    description: str = ""
+    preset: str | None = None
+    settings: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def layers(self) -> list[Mapping[str, Mapping[str, Any]]]:
+        """The variant's layers in order: its preset, then its settings."""
+        return [PRESETS[self.preset] if self.preset else {}, self.settings]
+
+
+@dataclass(frozen=True)
 class Campaign:
     """An expanded, validated campaign.
 
@@ -228,12 +280,15 @@ class Campaign:
     resolutions : tuple of int
         R0/dL values, as listed.
     cases : tuple of Case
-        Every case: for each resolution and p_inf, the reference then the
-        wall cases.
+        Every case: for each variant, resolution and p_inf, the reference
+        then the wall cases.
     path : str
         Where the campaign was read from.
     text : str
         The campaign file's text (kept as provenance).
+    variants : tuple of Variant
+        The method variants in file order (one ``default`` without
+        ``[[variant]]``).
     """
 
     name: str
@@ -245,16 +300,32 @@ class Campaign:
     cases: tuple[Case, ...]
     path: str
     text: str
+    variants: tuple[Variant, ...] = (Variant(DEFAULT_VARIANT),)
 
-    def case(self, standoff: float | str, p_inf: float, resolution: int) -> Case:
-        """The case at one point of the matrix (``standoff="none"``: the reference)."""
+    @property
+    def variant_names(self) -> tuple[str, ...]:
+        """The variants' names in file order."""
+        return tuple(v.name for v in self.variants)
+
+    def case(self, standoff: float | str, p_inf: float, resolution: int,
+             variant: str | None = None) -> Case:
+        """The case at one point of the matrix (``standoff="none"``: the reference).
+
+        ``variant`` may be left out when the campaign has one variant.
+        """
+        if variant is None:
+            if len(self.variants) > 1:
+                raise KeyError(f"campaign {self.name} has {len(self.variants)} variants: "
+                               "name one")
+            variant = self.variants[0].name
         for c in self.cases:
             if (c.standoff == standoff or (c.standoff != NO_WALL and standoff != NO_WALL
                                            and float(c.standoff) == float(standoff))) \
-                    and c.p_inf == float(p_inf) and c.resolution == int(resolution):
+                    and c.p_inf == float(p_inf) and c.resolution == int(resolution) \
+                    and c.variant == variant:
                 return c
-        raise KeyError(f"campaign {self.name} has no case standoff={standoff}, "
-                       f"p_inf={p_inf}, resolution={resolution}")
+        raise KeyError(f"campaign {self.name} has no case variant={variant}, "
+                       f"standoff={standoff}, p_inf={p_inf}, resolution={resolution}")
 
     def by_dirname(self) -> dict[str, Case]:
         """dirname -> case."""
@@ -280,6 +351,8 @@ def _axis(origin: str, data: Mapping[str, Any], key: str) -> list[Any]:
         raise CampaignError(f"{origin}: [campaign] needs '{key}', e.g. {example}")
     raw = data[key]
     values = raw if isinstance(raw, list) else [raw]
+    if not values and key == "standoff":
+        return []  # only the no-wall reference cases
     if not values:
         raise CampaignError(f"{origin}: campaign.{key} is empty; give at least one value, "
                             f"e.g. {example}")
@@ -315,8 +388,8 @@ def _settings(origin: str, where: str, data: Mapping[str, Any],
             continue
         if section not in SECTIONS:
             raise CampaignError(f"{origin}: unknown section '{section}'{where}"
-                                f"{_nearest(section, list(SECTIONS) + ['campaign', 'patch'])};"
-                                f" sections are campaign, patch, {', '.join(SECTIONS)}")
+                                f"{_nearest(section, list(SECTIONS) + list(_TABLES))};"
+                                f" sections are {', '.join(_TABLES)}, {', '.join(SECTIONS)}")
         if not isinstance(values, dict):
             raise CampaignError(f"{origin}: '{section}'{where} must be a table of keys, "
                                 f"e.g. [{section}] ...")
@@ -341,16 +414,56 @@ class _Patch:
     where: dict[str, list[Any]]
     settings: dict[str, dict[str, Any]]
 
-    def applies(self, standoff: float | str, p_inf: float, resolution: int) -> bool:
-        point = {"standoff": standoff, "p_inf": p_inf, "resolution": resolution}
+    def applies(self, variant: str, standoff: float | str, p_inf: float,
+                resolution: int) -> bool:
+        point = {"variant": variant, "standoff": standoff, "p_inf": p_inf,
+                 "resolution": resolution}
         for axis, values in self.where.items():
-            if not any(_same(point[axis], v) if point[axis] != NO_WALL and v != NO_WALL
-                       else point[axis] == v for v in values):
+            if axis == "variant":
+                if variant not in values:
+                    return False
+            elif not any(_same(point[axis], v) if point[axis] != NO_WALL and v != NO_WALL
+                         else point[axis] == v for v in values):
                 return False
         return True
 
 
-def _patches(origin: str, raw: Any) -> list[_Patch]:
+def _variants(origin: str, raw: Any) -> list[Variant]:
+    """Parse the ``[[variant]]`` tables (see the module doc)."""
+    if not isinstance(raw, list) or not all(isinstance(v, dict) for v in raw) or not raw:
+        raise CampaignError(f"{origin}: 'variant' must be an array of tables: [[variant]] "
+                            "name = \"paper\" preset = \"paper\" ...")
+    out: list[Variant] = []
+    for i, v in enumerate(raw, 1):
+        name = v.get("name")
+        if not isinstance(name, str) or not _NAME.match(name):
+            raise CampaignError(f"{origin}: variant {i}: name = {name!r}: must be a non-empty "
+                                "name of letters, digits, '_', '.' or '-', e.g. "
+                                "name = \"paper\"")
+        where = f" in variant '{name}'"
+        if name in [o.name for o in out]:
+            raise CampaignError(f"{origin}: variant name '{name}' is used more than once")
+        for key, value in v.items():
+            if key not in _VARIANT_KEYS and (key not in SECTIONS or not isinstance(value, dict)):
+                raise CampaignError(
+                    f"{origin}: unknown key '{key}'{where}"
+                    f"{_nearest(key, list(_VARIANT_KEYS) + list(SECTIONS))}; a variant has "
+                    f"{', '.join(_VARIANT_KEYS)} and section.key settings "
+                    f"({', '.join(SECTIONS)}), e.g. sph.kernel = \"lucy\"")
+        preset = v.get("preset")
+        if preset is not None and preset not in PRESETS:
+            raise CampaignError(f"{origin}: variant '{name}': preset = {preset!r}: unknown "
+                                f"preset{_nearest(str(preset), list(PRESETS))}; presets are "
+                                f"{', '.join(PRESETS)}")
+        description = v.get("description", "")
+        if not isinstance(description, str):
+            raise CampaignError(f"{origin}: variant '{name}': description must be a string")
+        settings = _settings(origin, where, v, skip=_VARIANT_KEYS)
+        out.append(Variant(name, description, preset, settings))
+    return out
+
+
+def _patches(origin: str, raw: Any, variants: list[str]) -> list[_Patch]:
     if not isinstance(raw, list) or not all(isinstance(p, dict) for p in raw):
         raise CampaignError(f"{origin}: 'patch' must be an array of tables: [[patch]] "
                             "where = {standoff = 0.0} ...")
@@ -361,11 +474,19 @@ def _patches(origin: str, raw: Any) -> list[_Patch]:
             raise CampaignError(f"{origin}: patch {i} needs a 'where' table naming the cases "
                                 "it applies to, e.g. where = {standoff = 0.0}")
         where: dict[str, list[Any]] = {}
+        keys = ("variant", *AXES)
         for axis, v in where_raw.items():
-            if axis not in AXES:
+            if axis not in keys:
                 raise CampaignError(f"{origin}: patch {i}: where.{axis} is not an axis"
-                                    f"{_nearest(axis, AXES)}; axes are {', '.join(AXES)}")
+                                    f"{_nearest(axis, keys)}; axes are {', '.join(keys)}")
             where[axis] = v if isinstance(v, list) else [v]
+            if axis == "variant":
+                for name in where[axis]:
+                    if name not in variants:
+                        raise CampaignError(
+                            f"{origin}: patch {i}: where.variant = {name!r} names no variant"
+                            f"{_nearest(str(name), variants)}; variants are "
+                            f"{', '.join(variants)}")
         settings = _settings(origin, f" in patch {i}", p, skip=("where",))
         if not settings:
             raise CampaignError(f"{origin}: patch {i} sets nothing; add e.g. time.cfl = 0.1")
@@ -441,37 +562,46 @@ def parse_campaign(text: str, path: str = "<campaign>",
                             f"{_nearest(str(preset), list(PRESETS))}; presets are "
                             f"{', '.join(PRESETS)}")
     standoffs, p_infs, resolutions = (_axis(origin, camp, k) for k in AXES)
-    fixed = _settings(origin, "", {k: v for k, v in data.items()
-                                   if k not in ("campaign", "patch")})
-    patches = _patches(origin, data["patch"]) if "patch" in data else []
+    fixed = _settings(origin, "", {k: v for k, v in data.items() if k not in _TABLES})
+    variants = (_variants(origin, data["variant"]) if "variant" in data
+                else [Variant(DEFAULT_VARIANT)])
+    names = [v.name for v in variants]
+    patches = _patches(origin, data["patch"], names) if "patch" in data else []
     base = _merge(PRESETS[preset] if preset else {}, fixed)
+    prefix = len(variants) > 1
 
     cases: list[Case] = []
     used = [False] * len(patches)
-    for resolution in resolutions:
-        for p_inf in p_infs:
-            for standoff in [NO_WALL, *standoffs]:
-                case_name = _case_name(standoff, p_inf, resolution)
-                axes = {"scene": {"standoff": standoff, "p_inf": p_inf,
-                                  "resolution": resolution}}
-                extra = []
-                for i, patch in enumerate(patches):
-                    if patch.applies(standoff, p_inf, resolution):
-                        extra.append(patch.settings)
-                        used[i] = True
-                try:
-                    cfg = build_config(_merge(base, *extra, axes))
-                except ConfigError as exc:
-                    raise CampaignError(f"{origin}, case {case_name}: {exc}") from None
-                cases.append(Case(_case_id(cfg), case_name, standoff, p_inf, resolution,
-                                  n_ranks, cfg))
+    for variant in variants:
+        for resolution in resolutions:
+            for p_inf in p_infs:
+                for standoff in [NO_WALL, *standoffs]:
+                    case_name = _case_name(standoff, p_inf, resolution,
+                                           variant.name if prefix else None)
+                    axes = {"scene": {"standoff": standoff, "p_inf": p_inf,
+                                      "resolution": resolution}}
+                    extra = []
+                    for i, patch in enumerate(patches):
+                        if patch.applies(variant.name, standoff, p_inf, resolution):
+                            extra.append(patch.settings)
+                            used[i] = True
+                    try:
+                        cfg = build_config(_merge(base, *variant.layers(), *extra, axes))
+                    except ConfigError as exc:
+                        which = (f" (variant '{variant.name}')" if "variant" in data
+                                 and not prefix else "")
+                        raise CampaignError(f"{origin}, case {case_name}{which}: {exc}") \
+                            from None
+                    cases.append(Case(_case_id(cfg), case_name, standoff, p_inf, resolution,
+                                      n_ranks, cfg, variant.name))
     for i, u in enumerate(used, 1):
         if not u:
             raise CampaignError(f"{origin}: patch {i} (where = {patches[i - 1].where}) "
                                 "matches no case")
     return Campaign(name=name, description=description, ranks=n_ranks,
                     standoffs=tuple(standoffs), p_infs=tuple(p_infs),
-                    resolutions=tuple(resolutions), cases=tuple(cases), path=path, text=text)
+                    resolutions=tuple(resolutions), cases=tuple(cases), path=path, text=text,
+                    variants=tuple(variants))
 
 
 def load_campaign(path: str | Path, ranks: int | None = None) -> Campaign:
