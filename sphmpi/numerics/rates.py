@@ -21,6 +21,7 @@ from numba import njit
 from sphmpi.physics.eos import tait_pressure, tait_sound_speed
 from sphmpi.physics.kernels import kernel_dwdr_over_r_pre, kernel_gradient_constants
 from sphmpi.physics.viscosity import monaghan_pi_pre
+from sphmpi.scene.particles import WALL
 
 
 @njit(cache=True, error_model="numpy")
@@ -45,7 +46,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   pair_start: np.ndarray, pair_j: np.ndarray, n_total: int,
                   kernel_code: int, h: float, support: float, alpha: float, eps: float,
                   ax: np.ndarray, ay: np.ndarray, drho: np.ndarray,
-                  grad_scale: float = 1.0, delta_hc: float = 0.0) -> None:
+                  grad_scale: float = 1.0, delta_hc: float = 0.0,
+                  free_slip_kind: np.ndarray | None = None) -> None:
     """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
 
     For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
@@ -65,6 +67,13 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
 
     which damps the acoustic noise that otherwise grows into tensile
     instability at high resolution (sphmpi.sph.delta).
+
+    ``free_slip_kind`` (the particle kinds, or None) makes the wall free-slip
+    (sph.wall = "adami", numerics.wall): in pairs with a WALL particle the
+    Monaghan term sees only the wall-normal (+y) relative velocity, so it acts
+    on approach to the wall but not on sliding along it. The continuity
+    equation keeps the full relative velocity. Omitted (None), the branch is
+    compiled out: the other wall options run the same code as before.
     Hot-loop choices, each measured (benchmarks/NOTES.md): the pair index k runs
     unsigned (no negative-index wrap-around code; pair_j is unsigned too),
     error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one
@@ -112,7 +121,11 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                 dd = -2.0 * delta_hc * (rhoj - rhoi) * f * r2 / (r2 + eps_h2)
                 dri += dd * mj / rhoj
                 drho[j] -= dd * mi / rhoi
-            visc = monaghan_pi_pre(vdotr, r2, ci, cs[j], rhoi, rho[j], alpha_h, eps_h2)
+            vdotr_visc = vdotr
+            if free_slip_kind is not None:
+                if free_slip_kind[i] == WALL or free_slip_kind[j] == WALL:
+                    vdotr_visc = (vyi - vy[j]) * dy
+            visc = monaghan_pi_pre(vdotr_visc, r2, ci, cs[j], rhoi, rho[j], alpha_h, eps_h2)
             fac = (pi_ + pob2[j] + visc) * f
             fx = fac * dx
             fy = fac * dy

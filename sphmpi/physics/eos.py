@@ -33,6 +33,16 @@ def tait_sound_speed(rho: float, rho0: float, c0: float) -> float:
     return c0 * r * r * r
 
 
+def _tait_inverse(p: float | np.ndarray, rho0: float, b: float) -> float | np.ndarray:
+    """rho0 (1 + p/B)^(1/7) [kg/m^3]: the one expression of the inverse EOS, for
+    numpy arrays (``tait_density``) and jitted scalars (``tait_density_b``)."""
+    return rho0 * (1.0 + p / b) ** (1.0 / TAIT_GAMMA)
+
+
+#: jitted scalar inverse EOS: density [kg/m^3] at pressure p [Pa], given rho0 and B [Pa]
+tait_density_b = njit(cache=True, inline="always")(_tait_inverse)
+
+
 def tait_density(p: float | np.ndarray, rho0: float, c0: float) -> float | np.ndarray:
     """Density [kg/m^3] at pressure ``p`` [Pa]: the inverse of the Tait EOS."""
-    return rho0 * (1.0 + np.asarray(p) / tait_b(rho0, c0)) ** (1.0 / TAIT_GAMMA)
+    return _tait_inverse(np.asarray(p), rho0, tait_b(rho0, c0))
