@@ -227,6 +227,23 @@ def test_wall_probe_pressure_peak(wall4: Run) -> None:
     assert s["collapse_time"] < s["peak_wall_pressure_time"] <= s["final_time"]
 
 
+def test_wall_run_stops_once_the_wall_pressure_has_decayed(wall4: Run) -> None:
+    """t_end = auto (issue 6): after the collapse and the last loud wall pressure,
+    a quiet interval of auto_margin t_c, then stop at once."""
+    s, ser, t = wall4.summary, wall4.series, wall4.cfg.time
+    tc, end = s["collapse_time"], s["final_time"]
+    quiet_from = end - t.auto_margin * tc
+    time, excess = ser["time"], ser["wall_probe_pressure"] - P_INF
+    loud = excess >= t.decay_fraction * (s["peak_wall_pressure"] - P_INF)
+    assert s["peak_wall_pressure_time"] < quiet_from
+    in_window = time > quiet_from + 2 * np.max(ser["dt"])
+    assert in_window.sum() >= 3 and not loud[in_window].any()
+    # it did not run on after the window: the last loud sample (or t_c) opens it
+    last_loud = max(tc, float(time[loud].max()))
+    sample_interval = wall4.cfg.output.every * np.max(ser["dt"])
+    assert quiet_from - last_loud <= sample_interval + np.max(ser["dt"])
+
+
 def test_wall_delays_collapse(wall4: Run, sym4: Run) -> None:
     """Paper Fig 4a: t_gamma / t_inf > 1 at gamma = 1.2."""
     ratio = wall4.summary["collapse_time"] / sym4.summary["collapse_time"]

@@ -20,20 +20,19 @@ def run(*sets: str) -> dict:
     return summary
 
 
-# At gamma = 0.6 the jet hits the wall on the axis, a stagnation flow that
-# amplifies round-off: the full domain, whose summation order is not mirror
-# symmetric, departs from symmetry by 1e-12 at 2.34 us and visibly at impact
-# (2.41 us); its post-impact peak then differs by 3% (563 vs 581 MPa measured
-# at R0/dL = 20), while t_c and the jet agree to 1e-4. The half domain keeps
-# the symmetry exactly, so the peak gets a 5% tolerance there.
-@pytest.mark.parametrize("standoff, peak_rel", [(1.2, 0.01), (0.6, 0.05)])
-def test_half_domain_matches_full(standoff, peak_rel):
+# Issue 6 asks for 1% on every reported quantity. Measured at R0/dL = 20
+# (output.every 5): gamma 0.6 half vs full t_c 2.390388 us both, peak wall
+# pressure 584.195488 MPa both (relative difference 1e-11), jet 298.79 m/s;
+# the jet hits the wall on the axis, a stagnation flow that amplifies any
+# asymmetry of the full domain's summation order, so this is the sharp case.
+@pytest.mark.parametrize("standoff", [1.2, 0.6])
+def test_half_domain_matches_full(standoff):
     full = run(f"scene.standoff={standoff}", "scene.symmetry=none")
     half = run(f"scene.standoff={standoff}", "scene.symmetry=half")
     assert half["n_particles"] < 0.51 * full["n_particles"]
     assert half["collapse_time"] == pytest.approx(full["collapse_time"], rel=0.01)
     assert half["max_jet_speed"] == pytest.approx(full["max_jet_speed"], rel=0.01)
-    assert half["peak_wall_pressure"] == pytest.approx(full["peak_wall_pressure"], rel=peak_rel)
+    assert half["peak_wall_pressure"] == pytest.approx(full["peak_wall_pressure"], rel=0.01)
 
 
 def test_quarter_domain_matches_full_free_collapse():
