@@ -7,7 +7,7 @@ RANKS  ?= 2
 OUT    ?= out
 
 .PHONY: setup run test test-fast bench validate clean campaign-smoke campaign-resolution \
-	campaign-standoff campaign-highres
+	campaign-standoff campaign-highres paper
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -42,6 +42,20 @@ campaign-smoke: $(STAMP)
 
 campaign-resolution campaign-standoff campaign-highres: campaign-%: $(STAMP)
 	$(BIN)/sphmpi campaign run campaigns/$*.toml --jobs 1 --out $(OUT)/campaigns/$*
+
+# The paper's figures (docs/results.md, docs/figures/): run the campaigns behind them, one
+# case at a time (complete cases are skipped; exit code 1 = some case did not collapse, which
+# the report shows, so it does not stop the target), then draw and check everything.
+# The R0/dL = 133 Fig 6 campaign is long: run it with `make campaign-highres` (the report
+# uses its cube when it exists and says so when it does not).
+PAPER_CAMPAIGNS ?= resolution standoff paper_fig5_outlines paper_fig4_standoff_r20 \
+	paper_fig2_resolution_paper paper_fig4_standoff_paper
+paper: $(STAMP)
+	@for c in $(PAPER_CAMPAIGNS); do \
+		$(BIN)/sphmpi campaign run campaigns/$$c.toml --jobs 1 --out $(OUT)/campaigns/$$c; \
+		rc=$$?; if [ $$rc -gt 1 ]; then echo "campaign $$c: exit code $$rc" >&2; exit $$rc; fi; \
+	done
+	$(BIN)/python workflows/paper_report.py --campaigns $(OUT)/campaigns --docs docs
 
 clean:
 	rm -rf $(OUT) .pytest_cache

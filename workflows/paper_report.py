@@ -1,0 +1,722 @@
+"""Draw the paper's figures from the campaign cubes and write docs/results.md.
+
+    python workflows/paper_report.py [--campaigns out/campaigns] [--docs docs] [--no-charts]
+
+``make paper`` runs the campaigns first (campaigns/resolution.toml,
+standoff.toml and campaigns/paper_*.toml; complete cases are skipped), then
+this script, which
+
+1. draws every figure with ``sphmpi chart KIND CUBE -o docs/figures/NAME.png``
+   (the plotted numbers beside each PNG as .csv), for the cubes that exist;
+2. checks each statement of the paper (Albano & Alexiadis 2021, Figs 2, 4, 5,
+   6) against the numbers of the cubes, with the numeric criterion stated in
+   the report, and marks it reproduced / not reproduced;
+3. writes the tables (collapse time against resolution; t_gamma/t_inf and
+   p_max/p_c against gamma; wall-pressure peaks and their timing) and the cost
+   of every campaign (sum of the cases' wall_seconds, and core-hours =
+   wall_seconds x ranks / 3600, read from each case's summary.json so that
+   runs that did not collapse count too) into docs/results.md.
+
+Every number comes from a cube (named beside its table) or a case directory
+of a cube; a missing cube is reported as missing, not as a failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:  # run as a script from a checkout
+    sys.path.insert(0, str(REPO))
+
+from sphmpi.charts import _cube as cubes  # noqa: E402
+from sphmpi.charts.wall_pressure import Peak, find_peaks  # noqa: E402
+from sphmpi.config import ConfigError  # noqa: E402
+
+# ----------------------------------------------------------------------------- what to draw
+
+#: the paper's value of the gamma = 0 single wall-pressure peak (Fig 6) [Pa]
+PAPER_GAMMA0_PEAK = 1200e6
+#: "near 1200 MPa": the relative tolerance we accept
+PEAK_TOLERANCE = 0.25
+#: "converged": largest relative change between successive resolutions >= 40
+CONVERGED_T = 0.01
+CONVERGED_JET = 0.05
+#: "t_gamma/t_inf ~ 1"
+RATIO_TOLERANCE = 0.05
+#: "maximum for gamma = 1": |gamma_max - 1| at most this
+GAMMA_TOLERANCE = 0.1
+#: half-cylinder: outline height over half-width within this of 1
+ASPECT_TOLERANCE = 0.15
+#: outline times checked for the gamma = 0 half-cylinder [t/t_gamma]
+ASPECT_TIMES = (0.4, 0.6, 0.8, 0.9)
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One PNG: ``sphmpi chart KIND <campaigns>/<campaign>/cube.nc -o figures/NAME.png``."""
+
+    name: str
+    kind: str
+    campaign: str
+    args: tuple[str, ...] = ()
+    caption: str = ""
+
+
+FIGURES: tuple[Figure, ...] = (
+    Figure("fig2_resolution", "resolution", "resolution",
+           caption="Fig 2, default method (campaigns/resolution.toml)"),
+    Figure("fig2_resolution_paper", "resolution", "paper_fig2_resolution_paper",
+           caption="Fig 2, the paper's settings (campaigns/paper_fig2_resolution_paper.toml)"),
+    Figure("fig4_standoff", "standoff", "standoff",
+           caption="Fig 4, default method, R0/dL = 40 (campaigns/standoff.toml)"),
+    Figure("fig4_standoff_r20", "standoff", "paper_fig4_standoff_r20",
+           caption="Fig 4, default method, R0/dL = 20 (campaigns/paper_fig4_standoff_r20.toml)"),
+    Figure("fig4_standoff_paper", "standoff", "paper_fig4_standoff_paper",
+           caption="Fig 4, the paper's settings, R0/dL = 20 "
+                   "(campaigns/paper_fig4_standoff_paper.toml)"),
+    Figure("fig5_outlines", "outlines", "paper_fig5_outlines",
+           caption="Fig 5, default method, R0/dL = 40, 5 MPa "
+                   "(campaigns/paper_fig5_outlines.toml)"),
+    Figure("fig6_wall_pressure", "wall-pressure", "highres",
+           caption="Fig 6, default method, R0/dL = 133, 50 MPa (campaigns/highres.toml)"),
+    Figure("fig6_wall_pressure_r40", "wall-pressure", "standoff", ("--p-inf", "5e7"),
+           caption="Fig 6 stand-in: default method at R0/dL = 40, 50 MPa (the standoff "
+                   "campaign)"),
+    Figure("fig6_wall_pressure_paper_r20", "wall-pressure", "paper_fig4_standoff_paper",
+           ("--p-inf", "5e7"),
+           caption="Fig 6 stand-in: the paper's settings at R0/dL = 20, 50 MPa"),
+)
+
+#: campaign -> its file (the cost table lists them in this order)
+CAMPAIGN_FILES: dict[str, str] = {
+    "resolution": "campaigns/resolution.toml",
+    "standoff": "campaigns/standoff.toml",
+    "paper_fig5_outlines": "campaigns/paper_fig5_outlines.toml",
+    "highres": "campaigns/highres.toml",
+    "paper_fig4_standoff_r20": "campaigns/paper_fig4_standoff_r20.toml",
+    "paper_fig2_resolution_paper": "campaigns/paper_fig2_resolution_paper.toml",
+    "paper_fig4_standoff_paper": "campaigns/paper_fig4_standoff_paper.toml",
+}
+#: the campaigns of the paper's figures with the default method / with the paper's settings
+DEFAULT_CAMPAIGNS = ("resolution", "standoff", "paper_fig5_outlines", "highres")
+PAPER_CAMPAIGNS = ("paper_fig2_resolution_paper", "paper_fig4_standoff_paper")
+#: the pair that compares the two methods' cost on the same matrix
+COST_PAIR = ("paper_fig4_standoff_r20", "paper_fig4_standoff_paper")
+
+
+# ----------------------------------------------------------------------------- verdicts
+
+
+@dataclass
+class Verdict:
+    """One paper statement checked against one cube (variant).
+
+    ``reproduced`` is True, False, or None (not checkable: why in ``evidence``).
+    """
+
+    figure: str
+    statement: str
+    criterion: str
+    reproduced: bool | None
+    evidence: str
+    source: str
+    note: str = ""
+
+    @property
+    def mark(self) -> str:
+        """'reproduced', 'not reproduced' or 'not checked'."""
+        return {True: "reproduced", False: "not reproduced", None: "not checked"}[
+            self.reproduced]
+
+
+@dataclass
+class Source:
+    """A single-variant cube and where it came from."""
+
+    campaign: str
+    variant: str
+    cube: Any  # xarray.Dataset without the variant dimension
+    path: str
+    n_variants: int = 1
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        """``out/campaigns/x/cube.nc`` (+ ``variant v`` when the cube has several)."""
+        return self.path + (f", variant {self.variant}" if self.n_variants > 1 else "")
+
+
+def _f(x: float, fmt: str = ".4g") -> str:
+    return "n/a" if x is None or not math.isfinite(x) else format(x, fmt)
+
+
+def _sel(c: Any, var: str, **at: Any) -> float:
+    return float(c[var].sel(**at, method="nearest")) if at else float(c[var])
+
+
+def _statuses(c: Any, **at: Any) -> str:
+    return str(c["status"].sel(**at).values)
+
+
+def check_convergence(src: Source, standoff: float = 1.2, p_inf: float = 5e6) -> Verdict:
+    """Fig 2: "Both the collapsing time and max jet velocity converge for dL/R0 >= 40"."""
+    statement = ("Both the collapsing time and max jet velocity converge for R0/dL >= 40 "
+                 "(gamma = 1.2, 5 MPa)")
+    criterion = (f"between successive resolutions >= 40, |change of t_gamma| < "
+                 f"{CONVERGED_T:.0%} and |change of the max jet speed| < {CONVERGED_JET:.0%}")
+    c = src.cube
+    res = [int(r) for r in c["resolution"].values if int(r) >= 40]
+    pts = []
+    for r in sorted(res):
+        at = dict(standoff=standoff, p_inf=p_inf, resolution=r)
+        t, jet = _sel(c, "collapse_time", **at), _sel(c, "max_jet_speed", **at)
+        pts.append((r, t, jet, _statuses(c, **at)))
+    good = [p for p in pts if math.isfinite(p[1]) and math.isfinite(p[2])]
+    if len(good) < 2:
+        why = "; ".join(f"R0/dL {p[0]}: {p[3]}" for p in pts) or "no resolution >= 40"
+        return Verdict("Fig 2", statement, criterion, None,
+                       f"fewer than two collapsed cases at R0/dL >= 40 ({why})", src.label)
+    parts, ok = [], True
+    for a, b in zip(good, good[1:]):
+        dt, dj = b[1] / a[1] - 1.0, b[2] / a[2] - 1.0
+        ok &= abs(dt) < CONVERGED_T and abs(dj) < CONVERGED_JET
+        parts.append(f"R0/dL {a[0]} -> {b[0]}: t_gamma {a[1] * 1e6:.4f} -> {b[1] * 1e6:.4f} us "
+                     f"({dt:+.2%}), max jet speed {a[2]:.1f} -> {b[2]:.1f} m/s ({dj:+.2%})")
+    return Verdict("Fig 2", statement, criterion, bool(ok), "; ".join(parts), src.label)
+
+
+def _gamma_series(c: Any, var: str, p_inf: float, resolution: int) -> list[tuple[float, float]]:
+    out = []
+    for g in c["standoff"].values:
+        v = _sel(c, var, standoff=float(g), p_inf=p_inf, resolution=resolution)
+        if math.isfinite(v):
+            out.append((float(g), v))
+    return out
+
+
+def check_collapse_time_max(src: Source, p_inf: float, resolution: int) -> Verdict:
+    """Fig 4a: "The collapsing time shows a maximum for gamma = 1"."""
+    statement = f"The collapse time t_gamma/t_inf has its maximum at gamma = 1 ({p_inf / 1e6:g} MPa)"
+    criterion = f"the gamma of the largest t_gamma/t_inf is within {GAMMA_TOLERANCE} of 1"
+    s = _gamma_series(src.cube, "collapse_time_ratio", p_inf, resolution)
+    if len(s) < 3:
+        return Verdict("Fig 4a", statement, criterion, None,
+                       f"only {len(s)} stand-offs collapsed at R0/dL = {resolution}", src.label)
+    g, v = max(s, key=lambda q: q[1])
+    return Verdict("Fig 4a", statement, criterion, abs(g - 1.0) <= GAMMA_TOLERANCE,
+                   f"max t_gamma/t_inf = {v:.4f} at gamma = {g:g} (R0/dL = {resolution}, "
+                   f"{len(s)} stand-offs)", src.label)
+
+
+def check_collapse_time_min(src: Source, p_inf: float, resolution: int) -> Verdict:
+    """Fig 4a: "... a minimum for gamma = 0 ... t_gamma/t_inf ~ 1"."""
+    statement = (f"The collapse time has its minimum at gamma = 0, where t_gamma/t_inf ~ 1 "
+                 f"({p_inf / 1e6:g} MPa)")
+    criterion = (f"the gamma of the smallest t_gamma/t_inf is 0 and |t_gamma/t_inf - 1| <= "
+                 f"{RATIO_TOLERANCE} there")
+    s = _gamma_series(src.cube, "collapse_time_ratio", p_inf, resolution)
+    if len(s) < 3 or not any(abs(g) < 1e-9 for g, _ in s):
+        return Verdict("Fig 4a", statement, criterion, None,
+                       f"gamma = 0 or too few stand-offs collapsed at R0/dL = {resolution}",
+                       src.label)
+    g, v = min(s, key=lambda q: q[1])
+    v0 = next(val for gg, val in s if abs(gg) < 1e-9)
+    ok = abs(g) < 1e-9 and abs(v0 - 1.0) <= RATIO_TOLERANCE
+    return Verdict("Fig 4a", statement, criterion, ok,
+                   f"min t_gamma/t_inf = {v:.4f} at gamma = {g:g}; at gamma = 0: {v0:.4f} "
+                   f"(R0/dL = {resolution})", src.label)
+
+
+def check_pressure_max_at_zero(src: Source, p_inf: float, resolution: int) -> Verdict:
+    """Fig 4b / abstract: "the surface is hit by a stronger shock when [gamma] is zero"."""
+    statement = (f"The wall is hit by the strongest pressure at gamma = 0 (abstract, Fig 4b; "
+                 f"{p_inf / 1e6:g} MPa)")
+    criterion = "the gamma of the largest p_max/p_c is 0"
+    s = _gamma_series(src.cube, "peak_wall_pressure_ratio", p_inf, resolution)
+    if len(s) < 3:
+        return Verdict("Fig 4b", statement, criterion, None,
+                       f"only {len(s)} stand-offs collapsed at R0/dL = {resolution}", src.label)
+    g, v = max(s, key=lambda q: q[1])
+    second = max((q for q in s if q[0] != g), key=lambda q: q[1])
+    return Verdict("Fig 4b", statement, criterion, abs(g) < 1e-9,
+                   f"max p_max/p_c = {v:.3f} at gamma = {g:g}; next {second[1]:.3f} at gamma = "
+                   f"{second[0]:g} (R0/dL = {resolution})", src.label)
+
+
+def wall_peaks(c: Any, standoff: float, p_inf: float, resolution: int) -> list[Peak]:
+    """Peaks of a case's wall probe history on the cube's t/t_inf axis (values in Pa)."""
+    h = np.asarray(c["wall_probe_pressure"].sel(standoff=standoff, p_inf=p_inf,
+                                                 resolution=resolution,
+                                                 method="nearest").values, dtype=float)
+    return find_peaks(np.asarray(c["time"].values, dtype=float), h)
+
+
+def check_fig6(src: Source, p_inf: float = 5e7) -> list[Verdict]:
+    """Fig 6 statements, at the cube's highest resolution (the paper's is 133)."""
+    c = src.cube
+    r = int(max(int(v) for v in c["resolution"].values))
+    gammas = [float(g) for g in c["standoff"].values]
+    note = "" if r >= 133 else (f"indicative only: R0/dL = {r}, the paper's Fig 6 is at "
+                                f"R0/dL = 133")
+    need = {0.0, 0.6, 1.0}
+    out: list[Verdict] = []
+    s5 = ("gamma = 0: the wall pressure shows a single maximum of roughly 1200 MPa "
+          "(50 MPa, R0/dL = 133)")
+    c5 = (f"the probe history has exactly one peak (prominence >= 0.25 of its range) and the "
+          f"peak wall pressure is within {PEAK_TOLERANCE:.0%} of 1200 MPa")
+    s6 = "gamma = 0.6 and 1.0: the wall pressure shows a double peak"
+    c6 = "the probe history of each has at least two separated peaks"
+    s7 = "The first peak is higher at gamma = 1.0 than at gamma = 0.6"
+    c7 = "first peak (in time) of gamma = 1.0 > first peak of gamma = 0.6"
+    s8 = "The second peak is higher at gamma = 0.6 than at gamma = 1.0"
+    c8 = "second peak of gamma = 0.6 > second peak of gamma = 1.0"
+    if not any(math.isclose(p_inf, float(p)) for p in c["p_inf"].values) or \
+            not all(any(abs(g - h) < 1e-9 for h in gammas) for g in need):
+        why = f"the cube has no gamma 0, 0.6, 1.0 at {p_inf / 1e6:g} MPa"
+        return [Verdict("Fig 6", s, k, None, why, src.label, note)
+                for s, k in ((s5, c5), (s6, c6), (s7, c7), (s8, c8))]
+    pk = {g: wall_peaks(c, g, p_inf, r) for g in (0.0, 0.6, 1.0)}
+    done = {g: _statuses(c, standoff=g, p_inf=p_inf, resolution=r) == "done" for g in pk}
+    p0 = _sel(c, "peak_wall_pressure", standoff=0.0, p_inf=p_inf, resolution=r)
+    if done[0.0]:
+        ok5 = len(pk[0.0]) == 1 and abs(p0 / PAPER_GAMMA0_PEAK - 1.0) <= PEAK_TOLERANCE
+        ev5 = (f"{len(pk[0.0])} peak(s) in the probe history ("
+               + ", ".join(f"{q.value / 1e6:.0f} MPa at t/t_inf = {q.time:.3f}" for q in pk[0.0])
+               + f"); peak wall pressure (every step) {p0 / 1e6:.0f} MPa = "
+                 f"{p0 / PAPER_GAMMA0_PEAK:.2f} x 1200 MPa")
+        out.append(Verdict("Fig 6", s5, c5, ok5, ev5, src.label, note))
+    else:
+        out.append(Verdict("Fig 6", s5, c5, None, "gamma = 0 case not done", src.label, note))
+    if not (done[0.6] and done[1.0]):
+        for s, k in ((s6, c6), (s7, c7), (s8, c8)):
+            out.append(Verdict("Fig 6", s, k, None, "gamma = 0.6 or 1.0 case not done",
+                               src.label, note))
+        return out
+
+    def desc(g: float) -> str:
+        return (f"gamma {g:g}: {len(pk[g])} peak(s) ("
+                + ", ".join(f"{q.value / 1e6:.0f} MPa at {q.time:.3f}" for q in pk[g]) + ")")
+
+    out.append(Verdict("Fig 6", s6, c6, len(pk[0.6]) >= 2 and len(pk[1.0]) >= 2,
+                       f"{desc(0.6)}; {desc(1.0)} [t/t_inf]", src.label, note))
+    if pk[0.6] and pk[1.0]:
+        a, b = pk[1.0][0].value, pk[0.6][0].value
+        out.append(Verdict("Fig 6", s7, c7, a > b, f"first peak: gamma 1.0 {a / 1e6:.0f} MPa, "
+                                                   f"gamma 0.6 {b / 1e6:.0f} MPa", src.label,
+                           note))
+    else:
+        out.append(Verdict("Fig 6", s7, c7, None, "no peak found", src.label, note))
+    if len(pk[0.6]) >= 2 and len(pk[1.0]) >= 2:
+        a, b = pk[0.6][1].value, pk[1.0][1].value
+        out.append(Verdict("Fig 6", s8, c8, a > b, f"second peak: gamma 0.6 {a / 1e6:.0f} MPa,"
+                                                   f" gamma 1.0 {b / 1e6:.0f} MPa", src.label,
+                           note))
+    else:
+        out.append(Verdict("Fig 6", s8, c8, None, "fewer than two peaks for gamma 0.6 or 1.0",
+                           src.label, note))
+    return out
+
+
+def check_fig5(src: Source, outline_rows: Sequence[tuple]) -> Verdict:
+    """Fig 5: at gamma = 0 "the cavity reduces to a semi sphere ... the collapse is symmetric
+    again"."""
+    from sphmpi.charts.outlines import aspect_ratio
+
+    statement = ("gamma = 0: the cavity is a half-cylinder on the wall and collapses "
+                 "symmetrically, as without the wall (Fig 5h)")
+    criterion = (f"height over half-width of the gamma = 0 outline within {ASPECT_TOLERANCE:.0%}"
+                 f" of 1 at t/t_gamma = {', '.join(map(str, ASPECT_TIMES))}")
+    ratios = {t: aspect_ratio(outline_rows, 0.0, t, src.variant) for t in ASPECT_TIMES}
+    if not all(math.isfinite(v) for v in ratios.values()):
+        return Verdict("Fig 5", statement, criterion, None,
+                       "no gamma = 0 outline at some of these times", src.label)
+    contrast = {t: aspect_ratio(outline_rows, 1.0, t, src.variant) for t in ASPECT_TIMES}
+    ok = all(abs(v - 1.0) <= ASPECT_TOLERANCE for v in ratios.values())
+    ev = ("H/W at gamma = 0: " + ", ".join(f"{v:.2f}" for v in ratios.values())
+          + "; for contrast gamma = 1.0 (H from the wall): "
+          + ", ".join(_f(v, ".2f") for v in contrast.values()))
+    return Verdict("Fig 5", statement, criterion, ok, ev, src.label)
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def load_sources(root: Path, campaign: str) -> list[Source]:
+    """The cube of a campaign, one Source per variant; [] if the cube does not exist."""
+    path = root / campaign / "cube.nc"
+    if not path.is_file():
+        return []
+    cube = cubes.open_cube(path)
+    vs = cubes.variants(cube)
+    return [Source(campaign, name, c, str(path), len(vs)) for name, c in vs]
+
+
+def campaign_cost(sources: Sequence[Source]) -> dict[str, Any]:
+    """Cost of a campaign's cases: from each case's summary.json (done or not).
+
+    Returns a dict: cases, with_summary, statuses (status -> count), wall_s, core_s,
+    particle_steps.
+    """
+    out: dict[str, Any] = {"cases": 0, "with_summary": 0, "statuses": {}, "wall_s": 0.0,
+                           "core_s": 0.0, "particle_steps": 0.0}
+    for src in sources:
+        c = src.cube
+        base = Path(src.path).resolve().parent / "cases"
+        for suffix in ("", "_reference"):
+            names = np.asarray(c[f"case_name{suffix}"].values).ravel()
+            ids = np.asarray(c[f"case_id{suffix}"].values).ravel()
+            stats = np.asarray(c[f"status{suffix}"].values).ravel()
+            for n, i, st in zip(names, ids, stats):
+                if not str(n):
+                    continue
+                out["cases"] += 1
+                summary = base / f"{n}-{i}" / "summary.json"
+                status = str(st)
+                try:
+                    s = json.loads(summary.read_text())
+                except (OSError, ValueError):
+                    s = None
+                if s is not None:
+                    w = float(s.get("wall_seconds") or 0.0)
+                    out["with_summary"] += 1
+                    out["wall_s"] += w
+                    out["core_s"] += w * float(s.get("ranks") or 1)
+                    out["particle_steps"] += float(s.get("n_particles") or 0) * float(
+                        s.get("n_steps") or 0)
+                out["statuses"][status] = out["statuses"].get(status, 0) + 1
+    return out
+
+
+def draw(fig: Figure, root: Path, figures: Path) -> tuple[bool, str]:
+    """Run ``sphmpi chart``; (drawn, message)."""
+    cube = root / fig.campaign / "cube.nc"
+    if not cube.is_file():
+        return False, f"cube {cube} not found (campaign {fig.campaign} not run)"
+    png = figures / f"{fig.name}.png"
+    cmd = [sys.executable, "-m", "sphmpi.cli", "chart", fig.kind, str(cube), "-o", str(png),
+           *fig.args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    if proc.returncode != 0:
+        err = (proc.stderr.strip().splitlines() or ["?"])[-1]
+        return False, f"sphmpi chart {fig.kind} failed (exit {proc.returncode}): {err}"
+    return True, ""
+
+
+# ----------------------------------------------------------------------------- tables
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def resolution_table(src: Source) -> str:
+    """Collapse time, peak wall pressure, jet speed against R0/dL (every standoff, p_inf)."""
+    c = src.cube
+    rows = []
+    for g in c["standoff"].values:
+        for p in c["p_inf"].values:
+            prev = math.nan
+            for r in c["resolution"].values:
+                at = dict(standoff=float(g), p_inf=float(p), resolution=int(r))
+                t = _sel(c, "collapse_time", **at)
+                ref = float(c["collapse_time_reference"].sel(p_inf=float(p), resolution=int(r)))
+                rows.append((f"{float(g):g}", f"{float(p) / 1e6:g}", int(r), _f(t * 1e6, ".4f"),
+                             _f(ref * 1e6, ".4f"),
+                             _f(_sel(c, "collapse_time_ratio", **at), ".4f"),
+                             _f(100 * (t / prev - 1.0), "+.2f") if math.isfinite(prev) else "",
+                             _f(_sel(c, "peak_wall_pressure", **at) / 1e6, ".0f"),
+                             _f(_sel(c, "max_jet_speed", **at), ".1f"), _statuses(c, **at)))
+                prev = t
+    return _md_table(("gamma", "P_inf [MPa]", "R0/dL", "t_gamma [us]", "t_inf [us]",
+                      "t_gamma/t_inf", "change of t_gamma [%]", "peak wall p [MPa]",
+                      "max jet speed [m/s]", "status"), rows)
+
+
+def standoff_table(sources: Sequence[Source]) -> str:
+    """t_gamma/t_inf and p_max/p_c against gamma; one column pair per (source, P_inf)."""
+    cols = []
+    for src in sources:
+        r = int(max(int(v) for v in src.cube["resolution"].values))
+        for p in src.cube["p_inf"].values:
+            cols.append((src, float(p), r))
+    gammas = sorted({float(g) for src in sources for g in src.cube["standoff"].values})
+    header = ["gamma"]
+    for src, p, r in cols:
+        tag = f"{src.campaign}{'/' + src.variant if src.n_variants > 1 else ''} r{r} " \
+              f"{p / 1e6:g} MPa"
+        header += [f"t_g/t_inf ({tag})", f"p_max/p_c ({tag})"]
+    rows = []
+    for g in gammas:
+        row = [f"{g:g}"]
+        for src, p, r in cols:
+            c = src.cube
+            if not any(abs(g - float(h)) < 1e-9 for h in c["standoff"].values):
+                row += ["", ""]
+                continue
+            at = dict(standoff=g, p_inf=p, resolution=r)
+            st = _statuses(c, **at)
+            t = _sel(c, "collapse_time_ratio", **at)
+            pr = _sel(c, "peak_wall_pressure_ratio", **at)
+            row += [_f(t, ".4f") if st == "done" else st, _f(pr, ".2f") if st == "done" else st]
+        rows.append(row)
+    return _md_table(header, rows)
+
+
+def fig6_table(src: Source, p_inf: float = 5e7) -> str:
+    """Peak wall pressure, its time, and the history's peaks per gamma at the highest
+    resolution."""
+    c = src.cube
+    r = int(max(int(v) for v in c["resolution"].values))
+    if not any(math.isclose(p_inf, float(p)) for p in c["p_inf"].values):
+        return f"(no {p_inf / 1e6:g} MPa cases in {src.label})"
+    t_inf = float(c["collapse_time_reference"].sel(p_inf=p_inf, resolution=r))
+    rows = []
+    for g in (float(v) for v in c["standoff"].values):
+        if not any(abs(g - q) < 1e-9 for q in (0.0, 0.6, 1.0)):
+            continue
+        at = dict(standoff=g, p_inf=p_inf, resolution=r)
+        st = _statuses(c, **at)
+        pmax, tmax = _sel(c, "peak_wall_pressure", **at), _sel(c, "peak_wall_pressure_time", **at)
+        pk = wall_peaks(c, g, p_inf, r) if st == "done" else []
+
+        def peak(k: int) -> str:
+            return (f"{pk[k].value / 1e6:.0f} MPa at {pk[k].time * t_inf * 1e6:.4f} us "
+                    f"({pk[k].time:.3f} t_inf)") if len(pk) > k else "-"
+
+        rows.append((f"{g:g}", r, _f(pmax / 1e6, ".0f"), _f(tmax * 1e6, ".4f"),
+                     _f(tmax / t_inf, ".3f"), _f(_sel(c, "collapse_time", **at) * 1e6, ".4f"),
+                     len(pk), peak(0), peak(1), st))
+    return _md_table(("gamma", "R0/dL", "peak wall p [MPa]", "at t [us]", "at t/t_inf",
+                      "t_gamma [us]", "peaks in history", "1st peak", "2nd peak", "status"),
+                     rows)
+
+
+def cost_table(costs: dict[str, dict[str, Any]]) -> str:
+    """One row per campaign."""
+    rows = []
+    for name, k in costs.items():
+        st = ", ".join(f"{n} {s}" for s, n in sorted(k["statuses"].items()))
+        rows.append((name, CAMPAIGN_FILES.get(name, ""), k["cases"], st, f"{k['wall_s']:.0f}",
+                     f"{k['core_s'] / 3600:.3f}", f"{k['particle_steps']:.3g}"))
+    return _md_table(("campaign", "file", "cases", "status", "wall time [s] (sum of cases)",
+                      "core-hours", "particle-steps"), rows)
+
+
+# ----------------------------------------------------------------------------- the report
+
+
+PAPER_TEXT = {
+    "Fig 2": "\"Both the collapsing time and max jet velocity converge for dL/R0 >= 40\" "
+             "(gamma = 1.2, P_inf = 5 MPa, R0 = 100 um; the paper writes dL/R0 for R0/dL).",
+    "Fig 4": "\"The collapsing time shows a maximum for gamma = 1 and a minimum for gamma = 0 "
+             "... in fact, t_gamma/t_inf ~ 1\"; abstract: \"the surface is hit by a stronger "
+             "shock when distance between the centre of the cavity and the surface is zero\" "
+             "(R0/dL = 40, 5 and 50 MPa). Fig 4b's p_max/p_c is not given as numbers.",
+    "Fig 5": "\"When gamma = 0 the cavity reduces to a semi sphere. Therefore, the collapse is "
+             "symmetric again (Fig 5h)\" (R0/dL = 40, 5 MPa).",
+    "Fig 6": "\"For gamma = 0, the pressure shows a single maximum of roughly 1200 MPa\"; "
+             "\"When gamma = 0.6 & 1 the pressure shows a double peak\"; \"when gamma = 1 the "
+             "first peak is higher compared to the first peak of gamma = 0.6\"; \"for the "
+             "second peak, the behaviour is reversed and the peak is higher for gamma = 0.6\" "
+             "(R0/dL = 133, 50 MPa).",
+}
+
+
+def verdict_table(verdicts: Sequence[Verdict]) -> str:
+    rows = [(v.statement, v.criterion, f"**{v.mark}**", v.evidence
+             + (f" ({v.note})" if v.note else ""), f"`{v.source}`") for v in verdicts]
+    return _md_table(("paper statement", "our criterion", "verdict", "our numbers", "cube"),
+                     rows)
+
+
+def build_report(root: Path, docs: Path, charts: bool = True,
+                 commit: str | None = None) -> tuple[str, list[Verdict]]:
+    """Draw the figures (if ``charts``) and return (markdown, verdicts)."""
+    figures = docs / "figures"
+    drawn: dict[str, tuple[bool, str]] = {}
+    for fig in FIGURES:
+        if charts:
+            drawn[fig.name] = draw(fig, root, figures)
+        else:
+            png = figures / f"{fig.name}.png"
+            drawn[fig.name] = (png.is_file(), "" if png.is_file() else "not drawn")
+    src = {name: load_sources(root, name) for name in CAMPAIGN_FILES}
+    verdicts: list[Verdict] = []
+    md: list[str] = []
+    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    md += ["# Reproducing Albano & Alexiadis (2021): results",
+           "",
+           f"Generated by `python workflows/paper_report.py` (`make paper`) on {now}"
+           + (f", sphmpi commit `{commit}`" if commit else "") + ". Every number below is "
+           "computed by the script from the campaign cubes named beside it (under "
+           f"`{root}`); nothing is typed by hand. The criteria that turn the paper's words "
+           "into a yes/no are stated in each row.",
+           ""]
+
+    def fig_block(names: Sequence[str]) -> list[str]:
+        out = []
+        for n in names:
+            f = next(x for x in FIGURES if x.name == n)
+            ok, why = drawn[n]
+            out.append(f"![{f.caption}](figures/{n}.png)\n\n*{f.caption}*" if ok
+                       else f"*{f.caption}: not drawn: {why}*")
+            out.append("")
+        return out
+
+    def missing(name: str) -> str:
+        return (f"*Cube `{root / name / 'cube.nc'}` not found: campaign `{name}` "
+                f"(`{CAMPAIGN_FILES[name]}`) has not been run.*")
+
+    # --- Fig 2
+    md += ["## Fig 2: resolution convergence", "", f"**Paper:** {PAPER_TEXT['Fig 2']}", ""]
+    md += fig_block(("fig2_resolution", "fig2_resolution_paper"))
+    for name in ("resolution", "paper_fig2_resolution_paper"):
+        if not src[name]:
+            md += [missing(name), ""]
+            continue
+        for s in src[name]:
+            md += [f"Collapse time against resolution, cube `{s.label}`:", "",
+                   resolution_table(s), ""]
+            verdicts.append(check_convergence(s))
+    md += ["**Ours:**", "", verdict_table([v for v in verdicts if v.figure == "Fig 2"]), ""]
+
+    # --- Fig 4
+    md += ["## Fig 4: stand-off and wall pressure", "", f"**Paper:** {PAPER_TEXT['Fig 4']}", ""]
+    md += fig_block(("fig4_standoff", "fig4_standoff_r20", "fig4_standoff_paper"))
+    fig4 = [s for name in ("standoff", "paper_fig4_standoff_r20", "paper_fig4_standoff_paper")
+            for s in src[name]]
+    for name in ("standoff", "paper_fig4_standoff_r20", "paper_fig4_standoff_paper"):
+        if not src[name]:
+            md += [missing(name), ""]
+    if fig4:
+        pcs = {float(p): float(v) for s in fig4 for p, v in
+               zip(s.cube["p_inf"].values, s.cube["characteristic_pressure"].values)}
+        pc_text = ", ".join(f"{v / 1e6:.0f} MPa at {p / 1e6:g} MPa"
+                            for p, v in sorted(pcs.items()))
+        md += ["t_gamma/t_inf and dimensionless peak wall pressure p_max/p_c "
+               f"(p_c = c0 sqrt(rho0 P_inf) = {pc_text}) against "
+               "gamma; columns name the cube (campaign) and resolution "
+               f"(cubes: {', '.join(f'`{s.label}`' for s in fig4)}):", "",
+               standoff_table(fig4), ""]
+    n4 = len(verdicts)
+    for s in fig4:
+        r = int(max(int(v) for v in s.cube["resolution"].values))
+        for p in (float(v) for v in s.cube["p_inf"].values):
+            verdicts += [check_collapse_time_max(s, p, r), check_collapse_time_min(s, p, r),
+                         check_pressure_max_at_zero(s, p, r)]
+    md += ["**Ours:**", "", verdict_table(verdicts[n4:]), ""]
+
+    # --- Fig 5
+    md += ["## Fig 5: cavity outlines", "", f"**Paper:** {PAPER_TEXT['Fig 5']}", ""]
+    md += fig_block(("fig5_outlines",))
+    md += ["Outlines are the 0.5 contour of the smoothed particle number density of the "
+           "cases' snapshots (`sphmpi/charts/outlines.py`), at the snapshot nearest each "
+           "requested t/t_gamma.", ""]
+    n5 = len(verdicts)
+    if not src["paper_fig5_outlines"]:
+        md += [missing("paper_fig5_outlines"), ""]
+    for s in src["paper_fig5_outlines"]:
+        from sphmpi.charts.outlines import outline_rows
+
+        try:
+            rows = outline_rows(s.path, s.variant if s.n_variants > 1 else None,
+                                standoffs=[g for g in (0.0, 1.0) if any(
+                                    abs(g - float(h)) < 1e-9 for h in s.cube["standoff"].values)],
+                                fractions=ASPECT_TIMES)
+            verdicts.append(check_fig5(s, rows))
+        except ConfigError as exc:
+            md += [f"*{exc}*", ""]
+    md += ["**Ours:**", "", verdict_table(verdicts[n5:]), ""]
+
+    # --- Fig 6
+    md += ["## Fig 6: wall pressure histories", "", f"**Paper:** {PAPER_TEXT['Fig 6']}", ""]
+    md += fig_block(("fig6_wall_pressure", "fig6_wall_pressure_r40",
+                     "fig6_wall_pressure_paper_r20"))
+    md += ["Peaks: local maxima of the probe history (sampled every `output.every` steps, on "
+           "the cube's t/t_inf axis) with a prominence of at least 0.25 of the history's range"
+           ", at least 0.02 t_inf apart (`sphmpi.charts.wall_pressure.find_peaks`); the "
+           "'peak wall p' column is the run's every-step maximum (summary.json), which a "
+           "sampled history can miss.", ""]
+    n6 = len(verdicts)
+    if not src["highres"]:
+        md += [missing("highres") + " The Fig 6 statements are checked below on the stand-in "
+               "cubes at lower resolution, marked indicative.", ""]
+    for name in ("highres", "standoff", "paper_fig4_standoff_paper"):
+        for s in src[name]:
+            md += [f"Cube `{s.label}`, 50 MPa:", "", fig6_table(s), ""]
+            verdicts += check_fig6(s)
+    md += ["**Ours:**", "", verdict_table(verdicts[n6:]), ""]
+
+    # --- costs
+    costs = {name: campaign_cost(src[name]) for name in CAMPAIGN_FILES if src[name]}
+    md += ["## Cost of each campaign", "",
+           "Sum over the cases (no-wall references included) of the wall time of each run "
+           "(summary.json `wall_seconds`, also for runs that did not collapse); core-hours = "
+           "wall time x MPI ranks / 3600. One machine, 2 cores, shared with other work while "
+           "these ran, so the wall times are upper bounds.", "", cost_table(costs), ""]
+    dflt = [costs[n] for n in DEFAULT_CAMPAIGNS if n in costs]
+    papr = [costs[n] for n in PAPER_CAMPAIGNS if n in costs]
+    md += [f"Total, the paper's figures with our default method (campaigns "
+           f"{', '.join(n for n in DEFAULT_CAMPAIGNS if n in costs)}): "
+           f"{sum(k['core_s'] for k in dflt) / 3600:.3f} core-hours; with the paper's settings "
+           f"(campaigns {', '.join(n for n in PAPER_CAMPAIGNS if n in costs)}): "
+           f"{sum(k['core_s'] for k in papr) / 3600:.3f} core-hours (a smaller matrix: see the "
+           "campaign files)."]
+    a, b = COST_PAIR
+    if a in costs and b in costs and costs[a]["core_s"] > 0:
+        ka, kb = costs[a], costs[b]
+        md += ["", f"Same matrix (Fig 4, 8 stand-offs x 5 and 50 MPa + references, R0/dL = 20)"
+               f", both methods run here: the paper's settings cost "
+               f"{kb['core_s'] / ka['core_s']:.2f} x our default's core time "
+               f"({kb['core_s'] / 3600:.4f} against {ka['core_s'] / 3600:.4f} core-hours; "
+               f"{kb['particle_steps'] / max(ka['particle_steps'], 1):.2f} x the "
+               "particle-steps)."]
+    md += [""]
+
+    # --- summary
+    md += ["## Summary of the paper's statements", "",
+           _md_table(("figure", "statement", "verdict", "cube"),
+                     [(v.figure, v.statement, v.mark + (" (indicative)" if v.note else ""),
+                       f"`{v.source}`") for v in verdicts]), ""]
+    return "\n".join(md), verdicts
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line; exit code 0 (missing cubes are reported, not errors)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--campaigns", default="out/campaigns",
+                    help="parent directory of the campaign directories")
+    ap.add_argument("--docs", default="docs", help="where results.md and figures/ go")
+    ap.add_argument("--no-charts", action="store_true",
+                    help="do not run sphmpi chart (use the PNGs already in docs/figures)")
+    args = ap.parse_args(argv)
+    from sphmpi.campaign.cube import git_commit
+
+    docs = Path(args.docs)
+    docs.mkdir(parents=True, exist_ok=True)
+    text, verdicts = build_report(Path(args.campaigns), docs, charts=not args.no_charts,
+                                  commit=git_commit()[:10])
+    out = docs / "results.md"
+    out.write_text(text, encoding="utf-8")
+    n = {m: sum(v.mark == m for v in verdicts) for m in ("reproduced", "not reproduced",
+                                                         "not checked")}
+    print(f"wrote {out}: {n['reproduced']} reproduced, {n['not reproduced']} not reproduced, "
+          f"{n['not checked']} not checked")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
