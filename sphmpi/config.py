@@ -84,10 +84,15 @@ class SphConfig:
     gradient_correction: str = "lattice"
     delta: float = 0.0
     # instability detector (sphmpi.solver.UnstableRun): bounds on the liquid density
-    # [rho0] and on its kinetic energy [P_inf pi R0^2, the far field's work on the cavity]
+    # [rho0] and on its kinetic energy [P_inf pi R0^2, the far field's work on the cavity].
+    # Measured KE_max / (P_inf pi R0^2) of completed runs: 0.72-0.89 (Wendland C2, cubic
+    # spline, Lucy at h = 1.5 dL; gamma 1.2 and free, 5 and 50 MPa, R0/dL 10-20), but Lucy
+    # at h = 1.3 dL with lattice-corrected gradients gains energy (at the pressure ring):
+    # 1.5, 2.0, 3.6 at R0/dL 10, 20, 40, and 5.0 at h = 2 dL, alpha 0; blow-ups (CFL 2)
+    # reach 50-60000 within 10 steps. 10 leaves a factor 2 to 3 above every completed run.
     min_density: float = 0.5
     max_density: float = 2.0
-    max_kinetic_energy: float = 2.0
+    max_kinetic_energy: float = 10.0
 
 
 @dataclass(frozen=True)
