@@ -7,7 +7,7 @@ RANKS  ?= 2
 OUT    ?= out
 
 .PHONY: setup run test test-fast bench validate clean campaign-smoke campaign-resolution \
-	campaign-standoff campaign-highres paper
+	campaign-standoff campaign-highres paper chart-stability
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -56,6 +56,14 @@ paper: $(STAMP)
 		rc=$$?; if [ $$rc -gt 1 ]; then echo "campaign $$c: exit code $$rc" >&2; exit $$rc; fi; \
 	done
 	$(BIN)/python workflows/paper_report.py --campaigns $(OUT)/campaigns --docs docs
+
+# Stability map (sphmpi study stability, ~10 min on one core): the study into
+# $(OUT)/studies/stability, the chart beside it, a copy in docs/.
+chart-stability: $(STAMP)
+	$(BIN)/sphmpi study stability --jobs 1 --out $(OUT)/studies/stability
+	$(BIN)/sphmpi chart stability $(OUT)/studies/stability/stability.nc \
+		-o $(OUT)/studies/stability/stability.png
+	cp $(OUT)/studies/stability/stability.png docs/stability.png
 
 clean:
 	rm -rf $(OUT) .pytest_cache
