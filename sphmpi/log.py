@@ -38,3 +38,18 @@ def get_logger(name: str = "sphmpi") -> logging.Logger:
         logger.setLevel(logging.INFO if rank == 0 else logging.WARNING)
         logger.propagate = False
     return logger
+
+
+def process_age() -> float:
+    """Seconds [s] since this process started (from Linux /proc; NaN elsewhere).
+    Used to report how long a run takes to reach its first step."""
+    import os
+
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = float(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return float("nan")

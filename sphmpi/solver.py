@@ -40,7 +40,7 @@ from sphmpi.diagnostics.probes import (ProbeGrids, interpolate_at_points, liquid
 from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time
 from sphmpi.io.checkpoint import Checkpoint, write_checkpoint
 from sphmpi.io.timeseries import config_to_toml
-from sphmpi.log import ensure_mpi
+from sphmpi.log import ensure_mpi, process_age
 from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, final_kick, kick_drift,
                                         reflect_at_plane)
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list,
@@ -159,6 +159,8 @@ class Simulation:
         self._fault = tuple(int(v) for v in fault.split(":")) if fault else (-1, -1)
         #: set (e.g. by a SIGTERM handler) to stop at the next output step with a checkpoint
         self.stop_requested = False
+        #: seconds [s] from the process start to the end of this run's first step
+        self.first_step_done_after = math.nan
         if checkpoint is None:
             self._start_fresh()
         else:
@@ -525,6 +527,9 @@ class Simulation:
             while st.time < self.end_time():
                 self.advance()
                 self.track_peak()
+                if st.step == steps_at_start + 1:
+                    # start-up cost (imports, set-up, numba cache loads): issue 7's "< 2 s"
+                    self.first_step_done_after = process_age()
                 if (self.domain.rank, st.step) == self._fault:
                     raise RuntimeError(f"injected fault (SPHMPI_FAULT) on rank "
                                        f"{self.domain.rank} at step {st.step}")
@@ -607,6 +612,7 @@ class Simulation:
             "message": st.message,
             "version": __version__,
             "final_time": st.time,
+            "first_step_done_after": self.first_step_done_after,
             **({"instability": st.instability} if st.instability else {}),
         }
 

@@ -13,8 +13,9 @@
 ``workflows/Snakefile`` runs the same cases through Snakemake.
 """
 
+from typing import Any
+
 from .cli import add_campaign_parser, cmd_campaign, main
-from .cube import aggregate, build_cube, characteristic_pressure
 from .results import CaseCheck, check_case
 from .spec import AXES, NO_WALL, Campaign, CampaignError, Case, load_campaign, parse_campaign
 
@@ -35,3 +36,15 @@ __all__ = [
     "main",
     "parse_campaign",
 ]
+
+_CUBE_NAMES = ("aggregate", "build_cube", "characteristic_pressure")
+
+
+def __getattr__(name: str) -> Any:
+    # the cube needs xarray (~1 s of import): loaded on first use, so that
+    # ``sphmpi run`` reaches its first step sooner
+    if name in _CUBE_NAMES:
+        from . import cube
+
+        return getattr(cube, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -17,10 +17,12 @@ import math
 import os
 import re
 import tomllib
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
-import xarray as xr
+
+if TYPE_CHECKING:  # xarray costs ~1 s of import: loaded only when a file is written
+    import xarray as xr
 
 from .atomic import atomic_path
 
@@ -212,6 +214,8 @@ def write_timeseries(path: str | os.PathLike[str], series: Mapping[str, np.ndarr
     time = np.asarray(series["time"], dtype=np.float64)
     if time.ndim != 1:
         raise ValueError(f"'time' must be 1-D, got shape {time.shape}")
+    import xarray as xr
+
     data_vars: dict[str, xr.Variable] = {}
     for name, values in series.items():
         arr = np.asarray(values)
