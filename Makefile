@@ -7,7 +7,7 @@ RANKS  ?= 2
 OUT    ?= out
 
 .PHONY: setup run test test-fast bench validate clean campaign-smoke campaign-resolution \
-	campaign-standoff campaign-highres paper chart-stability
+	campaign-standoff campaign-highres paper chart-stability bench-lammps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,17 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/throughput.py --out benchmarks/results/throughput.md
 	$(BIN)/python benchmarks/scaling.py --resolution 40 --out benchmarks/results/scaling.md
+
+# sphmpi against LAMMPS's SPH package, side by side. LAMMPS is not a dependency of
+# sphmpi: it is installed from PyPI into its own environment, .lammps-venv.
+LAMMPS_VENV := .lammps-venv
+$(LAMMPS_VENV)/bin/lmp:
+	$(PYTHON) -m venv $(LAMMPS_VENV)
+	$(LAMMPS_VENV)/bin/python -m pip install --quiet lammps mpich
+
+bench-lammps: $(STAMP) $(LAMMPS_VENV)/bin/lmp
+	$(BIN)/python benchmarks/lammps_bench.py --lammps $(LAMMPS_VENV) \
+		--out benchmarks/results/lammps.md
 
 # Campaigns: one netCDF cube each, under $(OUT)/campaigns/<name>/cube.nc.
 campaign-smoke: $(STAMP)
