@@ -153,8 +153,11 @@ class Source:
 
     @property
     def label(self) -> str:
-        """``out/campaigns/x/cube.nc`` (+ ``variant v`` when the cube has several)."""
-        return self.path + (f", variant {self.variant}" if self.n_variants > 1 else "")
+        """``out/campaigns/x/cube.nc`` (+ ``variant v`` when the cube has several) and the
+        sphmpi commit that aggregated it."""
+        commit = str(getattr(self.cube, "attrs", {}).get("git_commit", ""))[:10]
+        return (self.path + (f", variant {self.variant}" if self.n_variants > 1 else "")
+                + (f" @ {commit}" if commit else ""))
 
 
 def _f(x: float, fmt: str = ".4g") -> str:
