@@ -298,3 +298,13 @@ def test_report_end_to_end_with_missing_cubes(tmp_path: Path) -> None:
     fig6 = [v for v in verdicts if v.figure == "Fig 6"]
     # flat synthetic histories: no gamma = 0 peak near 1200 MPa, no double peaks
     assert fig6 and all(v.reproduced is False for v in fig6[:2])
+
+
+def test_report_no_collapse_is_not_reproduced_missing_is_not_checked() -> None:
+    rep = _report_module()
+    g = [0.0, 0.6, 1.0]
+    for status, expected in (("no_collapse", False), ("missing", None)):
+        cube = make_cube(g, [5e6], [40], collapse_time_ratio=np.full((3, 1, 1), np.nan),
+                         status=np.full((3, 1, 1), status, dtype=object))
+        v = rep.check_collapse_time_max(rep.Source("x", "default", cube, "x.nc"), 5e6, 40)
+        assert v.reproduced is expected and f"3 {status}" in v.evidence

@@ -187,9 +187,10 @@ def check_convergence(src: Source, standoff: float = 1.2, p_inf: float = 5e6) ->
         pts.append((r, t, jet, _statuses(c, **at)))
     good = [p for p in pts if math.isfinite(p[1]) and math.isfinite(p[2])]
     if len(good) < 2:
-        why = "; ".join(f"R0/dL {p[0]}: {p[3]}" for p in pts) or "no resolution >= 40"
-        return Verdict("Fig 2", statement, criterion, None,
-                       f"fewer than two collapsed cases at R0/dL >= 40 ({why})", src.label)
+        mark, why = _unchecked([p[3] for p in pts])
+        return Verdict("Fig 2", statement, criterion, mark,
+                       f"fewer than two collapsed cases at R0/dL >= 40 (status: "
+                       f"{why or 'no resolution >= 40'})", src.label)
     parts, ok = [], True
     for a, b in zip(good, good[1:]):
         dt, dj = b[1] / a[1] - 1.0, b[2] / a[2] - 1.0
@@ -197,6 +198,26 @@ def check_convergence(src: Source, standoff: float = 1.2, p_inf: float = 5e6) ->
         parts.append(f"R0/dL {a[0]} -> {b[0]}: t_gamma {a[1] * 1e6:.4f} -> {b[1] * 1e6:.4f} us "
                      f"({dt:+.2%}), max jet speed {a[2]:.1f} -> {b[2]:.1f} m/s ({dj:+.2%})")
     return Verdict("Fig 2", statement, criterion, bool(ok), "; ".join(parts), src.label)
+
+
+#: statuses of runs that ran to their end without the physics the statement needs
+RAN_BUT_FAILED = ("no_collapse", "unstable")
+
+
+def _unchecked(statuses: Sequence[str]) -> tuple[bool | None, str]:
+    """Verdict when too few cases give numbers: False if cases ran and did not collapse (or
+    went unstable), so the method does not show the statement; None if they are missing."""
+    counts: dict[str, int] = {}
+    for st in statuses:
+        counts[st] = counts.get(st, 0) + 1
+    text = ", ".join(f"{n} {st}" for st, n in sorted(counts.items()))
+    ran_bad = any(st in RAN_BUT_FAILED for st in statuses)
+    return (False if ran_bad else None), text
+
+
+def _gamma_statuses(c: Any, p_inf: float, resolution: int) -> list[str]:
+    return [_statuses(c, standoff=float(g), p_inf=p_inf, resolution=resolution)
+            for g in c["standoff"].values]
 
 
 def _gamma_series(c: Any, var: str, p_inf: float, resolution: int) -> list[tuple[float, float]]:
@@ -214,8 +235,10 @@ def check_collapse_time_max(src: Source, p_inf: float, resolution: int) -> Verdi
     criterion = f"the gamma of the largest t_gamma/t_inf is within {GAMMA_TOLERANCE} of 1"
     s = _gamma_series(src.cube, "collapse_time_ratio", p_inf, resolution)
     if len(s) < 3:
-        return Verdict("Fig 4a", statement, criterion, None,
-                       f"only {len(s)} stand-offs collapsed at R0/dL = {resolution}", src.label)
+        mark, why = _unchecked(_gamma_statuses(src.cube, p_inf, resolution))
+        return Verdict("Fig 4a", statement, criterion, mark,
+                       f"only {len(s)} stand-offs collapsed at R0/dL = {resolution} (status: "
+                       f"{why})", src.label)
     g, v = max(s, key=lambda q: q[1])
     return Verdict("Fig 4a", statement, criterion, abs(g - 1.0) <= GAMMA_TOLERANCE,
                    f"max t_gamma/t_inf = {v:.4f} at gamma = {g:g} (R0/dL = {resolution}, "
@@ -230,9 +253,10 @@ def check_collapse_time_min(src: Source, p_inf: float, resolution: int) -> Verdi
                  f"{RATIO_TOLERANCE} there")
     s = _gamma_series(src.cube, "collapse_time_ratio", p_inf, resolution)
     if len(s) < 3 or not any(abs(g) < 1e-9 for g, _ in s):
-        return Verdict("Fig 4a", statement, criterion, None,
-                       f"gamma = 0 or too few stand-offs collapsed at R0/dL = {resolution}",
-                       src.label)
+        mark, why = _unchecked(_gamma_statuses(src.cube, p_inf, resolution))
+        return Verdict("Fig 4a", statement, criterion, mark,
+                       f"gamma = 0 or too few stand-offs collapsed at R0/dL = {resolution} "
+                       f"(status: {why})", src.label)
     g, v = min(s, key=lambda q: q[1])
     v0 = next(val for gg, val in s if abs(gg) < 1e-9)
     ok = abs(g) < 1e-9 and abs(v0 - 1.0) <= RATIO_TOLERANCE
@@ -248,8 +272,10 @@ def check_pressure_max_at_zero(src: Source, p_inf: float, resolution: int) -> Ve
     criterion = "the gamma of the largest p_max/p_c is 0"
     s = _gamma_series(src.cube, "peak_wall_pressure_ratio", p_inf, resolution)
     if len(s) < 3:
-        return Verdict("Fig 4b", statement, criterion, None,
-                       f"only {len(s)} stand-offs collapsed at R0/dL = {resolution}", src.label)
+        mark, why = _unchecked(_gamma_statuses(src.cube, p_inf, resolution))
+        return Verdict("Fig 4b", statement, criterion, mark,
+                       f"only {len(s)} stand-offs collapsed at R0/dL = {resolution} (status: "
+                       f"{why})", src.label)
     g, v = max(s, key=lambda q: q[1])
     second = max((q for q in s if q[0] != g), key=lambda q: q[1])
     return Verdict("Fig 4b", statement, criterion, abs(g) < 1e-9,
@@ -300,10 +326,13 @@ def check_fig6(src: Source, p_inf: float = 5e7) -> list[Verdict]:
                  f"{p0 / PAPER_GAMMA0_PEAK:.2f} x 1200 MPa")
         out.append(Verdict("Fig 6", s5, c5, ok5, ev5, src.label, note))
     else:
-        out.append(Verdict("Fig 6", s5, c5, None, "gamma = 0 case not done", src.label, note))
+        mark, why = _unchecked([_statuses(c, standoff=0.0, p_inf=p_inf, resolution=r)])
+        out.append(Verdict("Fig 6", s5, c5, mark, f"gamma = 0 case: {why}", src.label, note))
     if not (done[0.6] and done[1.0]):
         for s, k in ((s6, c6), (s7, c7), (s8, c8)):
-            out.append(Verdict("Fig 6", s, k, None, "gamma = 0.6 or 1.0 case not done",
+            mark, why = _unchecked([_statuses(c, standoff=g, p_inf=p_inf, resolution=r)
+                                    for g in (0.6, 1.0)])
+            out.append(Verdict("Fig 6", s, k, mark, f"gamma = 0.6, 1.0 cases: {why}",
                                src.label, note))
         return out
 
