@@ -231,7 +231,8 @@ def _gamma_series(c: Any, var: str, p_inf: float, resolution: int) -> list[tuple
 
 def check_collapse_time_max(src: Source, p_inf: float, resolution: int) -> Verdict:
     """Fig 4a: "The collapsing time shows a maximum for gamma = 1"."""
-    statement = f"The collapse time t_gamma/t_inf has its maximum at gamma = 1 ({p_inf / 1e6:g} MPa)"
+    statement = (f"The collapse time t_gamma/t_inf has its maximum at gamma = 1 "
+                 f"({p_inf / 1e6:g} MPa)")
     criterion = f"the gamma of the largest t_gamma/t_inf is within {GAMMA_TOLERANCE} of 1"
     s = _gamma_series(src.cube, "collapse_time_ratio", p_inf, resolution)
     if len(s) < 3:
@@ -567,6 +568,24 @@ PAPER_TEXT = {
 }
 
 
+#: files of other studies linked from the report when present: (path from the repo, what)
+BEYOND: tuple[tuple[str, str], ...] = (
+    ("benchmarks/results/rp_errors.md", "Rayleigh-Plesset (Eq 6) error of each method variant "
+                                        "on the symmetric collapse"),
+    ("benchmarks/results/economy.md", "scene economy: cost of the symmetry reduction, R_S, "
+                                      "early stop"),
+    ("benchmarks/results/throughput.md", "throughput per kernel and resolution"),
+    ("benchmarks/results/scaling.md", "1 against 2 MPI ranks"),
+)
+
+
+def _rel(path: Path, start: Path) -> str:
+    """``path`` relative to ``start`` (for links in the markdown), with / separators."""
+    import os
+
+    return Path(os.path.relpath(path.resolve(), start.resolve())).as_posix()
+
+
 def verdict_table(verdicts: Sequence[Verdict]) -> str:
     rows = [(v.statement, v.criterion, f"**{v.mark}**", v.evidence
              + (f" ({v.note})" if v.note else ""), f"`{v.source}`") for v in verdicts]
@@ -717,6 +736,19 @@ def build_report(root: Path, docs: Path, charts: bool = True,
                f"{kb['particle_steps'] / max(ka['particle_steps'], 1):.2f} x the "
                "particle-steps)."]
     md += [""]
+
+    # --- beyond the paper: what other studies of this repository measured
+    md += ["## Beyond the paper", "",
+           "Measurements the paper does not make, by other parts of this repository (links to "
+           "the files present when this report was written):", ""]
+    mine = {f"{f.name}.png" for f in FIGURES}
+    extra = [(REPO / rel, text) for rel, text in BEYOND]
+    extra += [(f, "study report") for f in sorted(docs.glob("*.md")) if f.name != "results.md"]
+    extra += [(f, "figure") for f in sorted((docs / "figures").glob("*.png"))
+              if f.name not in mine]
+    listed = [f"- [{_rel(f, docs)}]({_rel(f, docs)}): {text}" for f, text in extra
+              if f.is_file()]
+    md += (listed or ["- (none found)"]) + [""]
 
     # --- summary
     md += ["## Summary of the paper's statements", "",
