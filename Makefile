@@ -7,7 +7,7 @@ RANKS  ?= 2
 OUT    ?= out
 
 .PHONY: setup run test test-fast bench validate clean campaign-smoke campaign-resolution \
-	campaign-standoff campaign-highres paper chart-stability bench-lammps
+	campaign-standoff campaign-highres paper chart-stability bench-lammps chart-accuracy-speed
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,10 +31,12 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
-# Single-core throughput per kernel and resolution, then 1 vs 2 ranks side by side.
+# Single-core throughput per kernel and resolution, 1 vs 2 ranks side by side, and the
+# flop/byte floor (fraction of the machine's rates reached).
 bench: $(STAMP)
 	$(BIN)/python benchmarks/throughput.py --out benchmarks/results/throughput.md
 	$(BIN)/python benchmarks/scaling.py --resolution 40 --out benchmarks/results/scaling.md
+	$(BIN)/python benchmarks/floor.py --resolution 40 --out benchmarks/results/floor.md
 
 # sphmpi against LAMMPS's SPH package, side by side. LAMMPS is not a dependency of
 # sphmpi: it is installed from PyPI into its own environment, .lammps-venv.
@@ -75,6 +77,15 @@ chart-stability: $(STAMP)
 	$(BIN)/sphmpi chart stability $(OUT)/studies/stability/stability.nc \
 		-o $(OUT)/studies/stability/stability.png
 	cp $(OUT)/studies/stability/stability.png docs/stability.png
+
+# Accuracy against speed (sphmpi study accuracy, campaigns/accuracy.toml: 10 method variants
+# x R0/dL 10, 20, 40, ~25 min on one quiet core; complete cases are skipped on a re-run), the
+# Pareto chart beside it (+ .csv/.nc), a copy in docs/.
+chart-accuracy-speed: $(STAMP)
+	$(BIN)/sphmpi study accuracy campaigns/accuracy.toml --jobs 1 --out $(OUT)/studies/accuracy
+	$(BIN)/sphmpi chart pareto $(OUT)/studies/accuracy/accuracy.nc \
+		-o $(OUT)/studies/accuracy/accuracy_speed.png
+	cp $(OUT)/studies/accuracy/accuracy_speed.png docs/accuracy_speed.png
 
 clean:
 	rm -rf $(OUT) .pytest_cache
