@@ -1,8 +1,11 @@
 """Rayleigh-Plesset error of each method: symmetric collapse vs paper Eq 6.
 
 Runs ``sphmpi validate`` for each variant, resolution and pressure, one after
-the other, and writes a markdown table (relative t_c error, RMS error of
-R_eq/R0, wall seconds). Usage:
+the other, scores each run directory with
+:func:`sphmpi.study.accuracy.symmetric_errors_of_run` (the one scoring
+function, also used by ``sphmpi validate`` and ``sphmpi study accuracy``) and
+writes a markdown table (relative t_c error, RMS error of R_eq/R0, wall
+seconds). Usage:
 
     python benchmarks/rp_errors.py [--resolutions 20 40] [--p-inf 5e6 5e7]
         [--variants default lucy ...] [--out benchmarks/results/rp_errors.md]
@@ -11,11 +14,14 @@ R_eq/R0, wall seconds). Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from sphmpi.config import build_config
+from sphmpi.io import read_summary
+from sphmpi.study.accuracy import symmetric_errors_of_run
 
 BIN = Path(sys.executable).parent
 
@@ -55,16 +61,17 @@ def main() -> None:
                            "--p-inf", str(p), "--out", tmp, *VARIANTS[variant],
                            "--set", f"time.max_time_factor={args.max_time_factor}"]
                     r = subprocess.run(cmd, capture_output=True, text=True)
-                    vf = Path(tmp) / "validation.json"
-                    if r.returncode != 0 or not vf.exists():
+                    sf = Path(tmp) / "summary.json"
+                    if r.returncode != 0 or not sf.exists():
                         last = (r.stderr.strip().splitlines() or ["?"])[-1]
                         row = f"| {variant} | {res} | {p / 1e6:g} | failed: {last} | | | |"
                     else:
-                        v = json.loads(vf.read_text())
+                        s = read_summary(sf)
+                        v = symmetric_errors_of_run(Path(tmp), build_config(s["config"]))
                         row = (f"| {variant} | {res} | {p / 1e6:g} | "
                                f"{100 * v['collapse_time_relative_error']:+.2f}% | "
                                f"{v['radius_rms_error']:.4f} | {v['collapse_time'] * 1e6:.4f} | "
-                               f"{v['wall_seconds']:.0f} |")
+                               f"{s['wall_seconds']:.0f} |")
                 print(row, flush=True)
                 rows.append(row)
     head = ("| variant | R0/dL | P_inf [MPa] | t_c error vs Eq 6 | RMS(R_eq-R_RP)/R0 | "

@@ -198,7 +198,7 @@ def cmd_run(args: argparse.Namespace, log: Any) -> int:
 
 
 def cmd_validate(args: argparse.Namespace, log: Any) -> int:
-    from sphmpi.diagnostics.rayleigh_plesset import rms_radius_error, solve_rayleigh_plesset
+    from sphmpi.diagnostics.rayleigh_plesset import symmetric_collapse_errors
     from sphmpi.io import write_summary
 
     # only t_c and R_eq(t < t_c) are compared, so stop soon after the collapse
@@ -215,20 +215,20 @@ def cmd_validate(args: argparse.Namespace, log: Any) -> int:
     if summary["status"] != "done":
         return _report(summary, log)
     s = cfg.scene
-    rp = solve_rayleigh_plesset(s.cavity_radius, s.p_inf, cfg.sph.rho0, sim.geo.liquid_radius)
     series = sim.series_arrays()
-    tc_err = (summary["collapse_time"] - rp.collapse_time) / rp.collapse_time
-    rms = rms_radius_error(rp, series["time"], series["equivalent_radius"])
-    result = {"collapse_time": summary["collapse_time"],
-              "rayleigh_plesset_collapse_time": rp.collapse_time,
-              "collapse_time_relative_error": tc_err, "radius_rms_error": rms,
+    errors = symmetric_collapse_errors(s.cavity_radius, s.p_inf, cfg.sph.rho0,
+                                       sim.geo.liquid_radius, summary["collapse_time"],
+                                       series["time"], series["equivalent_radius"])
+    t_rp, tc_err = errors["rayleigh_plesset_collapse_time"], errors["collapse_time_relative_error"]
+    rms = errors["radius_rms_error"]
+    result = {"collapse_time": summary["collapse_time"], **errors,
               "resolution": s.resolution, "p_inf": s.p_inf, "kernel": cfg.sph.kernel,
               "alpha": cfg.sph.alpha, "boundary": s.boundary,
               "liquid_radius": s.liquid_radius, "wall_seconds": summary["wall_seconds"]}
     if MPI.COMM_WORLD.Get_rank() == 0:
         write_summary(Path(cfg.output.dir) / "validation.json", result)
     log.info(f"validate: t_c = {summary['collapse_time'] * 1e6:.4f} us, Rayleigh-Plesset "
-             f"(Eq 6, r_inf = {s.liquid_radius} R0) {rp.collapse_time * 1e6:.4f} us: relative "
+             f"(Eq 6, r_inf = {s.liquid_radius} R0) {t_rp * 1e6:.4f} us: relative "
              f"error {100 * tc_err:+.2f}%; RMS error of R_eq/R0 over t < t_c: {rms:.4f}")
     return EXIT_OK
 

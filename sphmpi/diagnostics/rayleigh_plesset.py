@@ -43,6 +43,7 @@ __all__ = [
     "solve_rayleigh_plesset",
     "rayleigh_collapse_time",
     "rms_radius_error",
+    "symmetric_collapse_errors",
 ]
 
 _RTOL = 1e-12
@@ -317,3 +318,55 @@ def rms_radius_error(sol: RayleighPlessetSolution, t: ArrayLike, r_eq: ArrayLike
         raise ValueError("no samples with finite values and 0 <= t < collapse_time")
     dev = (r_arr[ok][good] - ref[good]) / sol.cavity_radius
     return float(np.sqrt(np.mean(dev * dev)))
+
+
+def symmetric_collapse_errors(
+    cavity_radius: float,
+    p_inf: float,
+    rho: float,
+    r_inf: float,
+    collapse_time: float,
+    t: ArrayLike,
+    r_eq: ArrayLike,
+) -> dict[str, float]:
+    """Errors of a simulated free (no-wall) collapse against paper Eq 6.
+
+    The one place where a symmetric collapse is scored (``sphmpi validate``,
+    ``benchmarks/rp_errors.py`` and ``sphmpi study accuracy`` call it). The
+    reference is :func:`solve_rayleigh_plesset` stopped at ``R = 0.1 R0``,
+    which matches the simulation's collapse time (void area = 1% of its
+    initial value, :mod:`sphmpi.diagnostics.collapse`).
+
+    Parameters
+    ----------
+    cavity_radius : float
+        R0 [m].
+    p_inf : float
+        Driving pressure [Pa].
+    rho : float
+        Liquid density [kg/m^3] (the reference density rho0).
+    r_inf : float
+        Radius where P_inf is applied [m]: the liquid radius R_S R0.
+    collapse_time : float
+        The simulated t_c [s] (NaN if it did not collapse).
+    t : array_like
+        Sample times [s], shape ``(m,)``.
+    r_eq : array_like
+        Equivalent cavity radius at those times [m], shape ``(m,)``.
+
+    Returns
+    -------
+    dict
+        ``rayleigh_plesset_collapse_time`` [s], ``collapse_time_relative_error``
+        (t_c - t_RP) / t_RP [1] and ``radius_rms_error`` RMS of
+        (R_eq - R_RP)/R0 over 0 <= t < t_RP [1] (NaN when no sample is usable).
+    """
+    sol = solve_rayleigh_plesset(cavity_radius, p_inf, rho, r_inf)
+    t_rp = sol.collapse_time
+    try:
+        rms = rms_radius_error(sol, t, r_eq)
+    except ValueError:
+        rms = math.nan
+    return {"rayleigh_plesset_collapse_time": t_rp,
+            "collapse_time_relative_error": (float(collapse_time) - t_rp) / t_rp,
+            "radius_rms_error": rms}
