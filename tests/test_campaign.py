@@ -190,12 +190,13 @@ def test_expansion_names_ids_references(tmp_path: Path) -> None:
     assert all(len(c.id) == 10 and c.dirname == f"{c.name}-{c.id}" for c in camp.cases)
     assert len({c.id for c in camp.cases}) == 3
     # stable: the same file gives the same ids; a setting that changes results changes them,
-    # --ranks and output.progress_seconds do not
+    # --ranks, output.progress_seconds and output.checkpoint_every do not
     again = load_campaign(SMOKE, ranks=2)
     assert [c.id for c in again.cases] == [c.id for c in camp.cases]
     text = SMOKE.read_text()
-    assert [c.id for c in parse_campaign(text + "[output]\nprogress_seconds = 1.0\n").cases] \
-        == [c.id for c in camp.cases]
+    for extra in ("progress_seconds = 1.0", 'checkpoint_every = "600s"'):
+        assert [c.id for c in parse_campaign(text + f"[output]\n{extra}\n").cases] \
+            == [c.id for c in camp.cases]
     changed = parse_campaign(text.replace("liquid_radius = 3.0", "liquid_radius = 3.5"))
     assert not {c.id for c in changed.cases} & {c.id for c in camp.cases}
     # the case file is a complete scene that sphmpi run reads back to the same settings
@@ -225,7 +226,8 @@ def _ids(text: str) -> dict[str, str]:
 def _expected_id(layers: dict) -> str:
     """A case id computed without the campaign machinery: SHA-256 of the resolved config."""
     cfg = build_config(layers).to_dict()
-    for section, key in (("output", "dir"), ("output", "progress_seconds")):
+    for section, key in (("output", "dir"), ("output", "progress_seconds"),
+                         ("output", "checkpoint_every")):
         cfg[section].pop(key)
     text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:10]
@@ -556,6 +558,45 @@ def test_sigterm_stops_cases_exit_4(tmp_path: Path) -> None:
     assert processes_mentioning(str(out / "cases")) == []
     state = json.loads((out / "state.json").read_text())
     assert "interrupted" in {e["status"] for e in state["cases"].values()}
+
+
+@pytest.mark.slow
+def test_sigterm_keeps_the_checkpoint_and_the_rerun_resumes_it(tmp_path: Path) -> None:
+    """A long case stopped at the end of a session is continued, not restarted, and
+    ends exactly as an uninterrupted run (resume on the same ranks is bit for bit)."""
+    extra = "[output]\nevery = 5\ncheckpoint_every = 20\n"
+    f = write_campaign(tmp_path / "ck.toml", "ck", "0.6", extra)
+    out = tmp_path / "ck"
+    proc = subprocess.Popen([*CAMPAIGN, "run", str(f), "--out", str(out)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            tmp = out / "cases" / ".tmp"
+            if tmp.is_dir() and any(tmp.glob("*/checkpoints/ckpt_*.h5")):
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 4, err
+    partial = list((out / "cases" / ".tmp").glob("*.partial"))
+    assert len(partial) == 1 and list((partial[0] / "checkpoints").glob("ckpt_*.h5"))
+    name = partial[0].name.removesuffix(".partial")
+    r = campaign("run", f, "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "resuming from the checkpoint" in r.stderr
+    state = json.loads((out / "state.json").read_text())
+    assert state["cases"][name]["runs"] == 2
+    assert not any((out / "cases" / ".tmp").iterdir())
+    fresh = tmp_path / "fresh"
+    assert campaign("run", f, "--out", fresh).returncode == 0
+    with xr.open_dataset(out / "cases" / name / "timeseries.nc") as a, \
+            xr.open_dataset(fresh / "cases" / name / "timeseries.nc") as b:
+        for var in ("void_area", "wall_probe_pressure", "kinetic_energy"):
+            assert np.array_equal(a[var].values, b[var].values), var
 
 
 @pytest.mark.slow

@@ -53,6 +53,7 @@ from typing import Any
 
 from sphmpi.config import estimated_particles
 from sphmpi.io import atomic_write_text
+from sphmpi.io.checkpoint import list_checkpoints
 
 from .results import RUNNER_FILE, CaseCheck, check_case
 from .spec import Campaign, Case, CampaignError, parse_campaign
@@ -293,9 +294,16 @@ class CampaignRunner:
         self._record(self.campaign.cases[0])  # writes the file
 
     # ------------------------------------------------------------------ one case
-    def _command(self, case: Case, case_toml: Path, out: Path) -> list[str]:
+    def _command(self, case: Case, case_toml: Path, out: Path, resume: bool) -> list[str]:
+        if resume:  # the run in ``out`` continues from its newest valid checkpoint
+            return [*self.mpiexec, "-n", str(case.ranks), *sphmpi_command(), "run",
+                    "--resume", str(out)]
         return [*self.mpiexec, "-n", str(case.ranks), *sphmpi_command(), "run",
                 str(case_toml), "--out", str(out)]
+
+    def _partial(self, case: Case) -> Path:
+        """Where an interrupted run of ``case`` with a checkpoint waits to be resumed."""
+        return self.out / CASES / TMP / f"{case.dirname}.partial"
 
     def _install(self, case: Case, tmp: Path) -> CaseCheck:
         """Move a finished run from ``tmp`` to the case directory, unless that is complete."""
@@ -320,10 +328,18 @@ class CampaignRunner:
                             None, 0.0)
         tmp = self.out / CASES / TMP / f"{case.dirname}.{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
+        partial = self._partial(case)
+        # a run stopped with a checkpoint (SIGTERM, end of a session) goes on from it
+        resume = partial.is_dir() and bool(list_checkpoints(partial))
+        if resume:
+            os.replace(partial, tmp)
+            self.log.info(f"{case.name}: resuming from the checkpoint of an interrupted run")
+        else:
+            shutil.rmtree(partial, ignore_errors=True)
+            tmp.mkdir(parents=True)
         case_toml = tmp / "case.toml"
         atomic_write_text(case_toml, case.scene_toml())
-        cmd = self._command(case, case_toml, tmp)
+        cmd = self._command(case, case_toml, tmp, resume)
         with self._state_lock:
             runs = int(self._state["cases"][case.dirname].get("runs", 0)) + 1
         started = _now()
@@ -349,6 +365,11 @@ class CampaignRunner:
                     self._procs.pop(case.dirname, None)
         seconds = time.monotonic() - t0
         if self._stop.is_set():
+            if list_checkpoints(tmp):  # keep it: the next campaign run resumes it
+                os.replace(tmp, partial)
+                return _Outcome(case, CaseCheck("interrupted", "stopped by a signal while "
+                                                "running; its checkpoint is kept and the next "
+                                                "campaign run resumes it"), rc, seconds)
             shutil.rmtree(tmp, ignore_errors=True)
             return _Outcome(case, CaseCheck("interrupted", "stopped by a signal while running"),
                             rc, seconds)
@@ -390,7 +411,12 @@ class CampaignRunner:
             0 if every case is complete, 1 if any is not, 4 if interrupted.
         """
         camp = self.campaign
+        # leftovers of earlier runners go, but for the checkpointed runs of this
+        # campaign's cases that _run_case resumes
+        keep = {self._partial(c).name for c in camp.cases}
         for stale in (self.out / CASES / TMP).iterdir():
+            if stale.name in keep:
+                continue
             shutil.rmtree(stale, ignore_errors=True) if stale.is_dir() else stale.unlink()
         atomic_write_text(self.out / CAMPAIGN_FILE, camp.text)
         checks = self.check_all()

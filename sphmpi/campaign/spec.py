@@ -48,8 +48,9 @@ Case identity
 -------------
 A case's id is the first 10 hex digits of the SHA-256 of its fully resolved
 configuration (every section and key, defaults included, as canonical JSON),
-leaving out ``output.dir`` and ``output.progress_seconds``, which do not
-change the results. A case's directory is ``cases/<name>-<id>``, e.g.
+leaving out ``output.dir``, ``output.progress_seconds`` and
+``output.checkpoint_every``, which do not change the results (a resumed run
+is bit for bit the run it continues). A case's directory is ``cases/<name>-<id>``, e.g.
 ``cases/g1.2_p5MPa_r40-3f9a0c12d4``: the readable name says where the case
 sits in the matrix, the id changes whenever anything that changes its results
 changes (including sphmpi's defaults), so a result computed with other
@@ -82,7 +83,8 @@ NO_WALL = "none"
 DEFAULT_VARIANT = "default"
 #: (section, key) pairs that do not change a run's results: not part of a case's identity
 IGNORED_KEYS: frozenset[tuple[str, str]] = frozenset({("output", "dir"),
-                                                      ("output", "progress_seconds")})
+                                                      ("output", "progress_seconds"),
+                                                      ("output", "checkpoint_every")})
 
 _CAMPAIGN_KEYS = ("name", "description", "ranks", "preset", *AXES)
 _VARIANT_KEYS = ("name", "preset", "description")
