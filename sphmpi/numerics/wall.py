@@ -59,8 +59,8 @@ from sphmpi.scene.particles import LIQUID, WALL, ParticleSet
 
 
 @njit(cache=True)
-def wall_neighbours(kind: np.ndarray, pair_start: np.ndarray, pair_j: np.ndarray,
-                    n_local: int, n_total: int
+def wall_neighbours(x: np.ndarray, y: np.ndarray, kind: np.ndarray, pair_start: np.ndarray,
+                    pair_j: np.ndarray, n_local: int, n_total: int, radius: float
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Liquid neighbours of the owned wall particles, from the half list.
 
@@ -70,20 +70,39 @@ def wall_neighbours(kind: np.ndarray, pair_start: np.ndarray, pair_j: np.ndarray
     wall ``walls[a]``; ``all_walls`` the wall particles of 0..n_total-1 (owned
     and ghost). A pair (i, j) of the list is stored under i < n_local, so an
     owned wall meets its liquid either as i (any j) or as an owned j > i.
-    Built once per neighbour list, so each step loops over wall pairs only.
+    Built once per neighbour list (x, y [m] at the build, ``radius`` [m] the
+    list's support + skin), so each step loops over wall pairs only; the pairs
+    of liquid particles farther than ``radius`` from the bounding box of the
+    wall particles are not even scanned.
     """
     slot = np.full(n_local, -1, dtype=np.int64)
     n_w = 0
+    x_lo, x_hi, y_lo, y_hi = np.inf, -np.inf, np.inf, -np.inf
     for i in range(n_local):
         if kind[i] == WALL:
             slot[i] = n_w
             n_w += 1
+            x_lo = min(x_lo, x[i])
+            x_hi = max(x_hi, x[i])
+            y_lo = min(y_lo, y[i])
+            y_hi = max(y_hi, y[i])
+    # a liquid particle i with an owned wall neighbour j > i lies within radius of the box
+    x_lo -= radius
+    x_hi += radius
+    y_lo -= radius
+    y_hi += radius
+    scan = np.zeros(n_local, dtype=np.bool_)
+    for i in range(n_local):
+        scan[i] = kind[i] == WALL or (kind[i] == LIQUID and x_lo <= x[i] <= x_hi
+                                      and y_lo <= y[i] <= y_hi)
     walls = np.empty(n_w, dtype=np.int64)
     count = np.zeros(n_w + 1, dtype=np.int64)
     for i in range(n_local):
         ki = kind[i]
         if ki == WALL:
             walls[slot[i]] = i
+        if not scan[i]:
+            continue
         for k in range(pair_start[i], pair_start[i + 1]):
             j = pair_j[k]
             if ki == WALL and kind[j] == LIQUID:
@@ -95,6 +114,8 @@ def wall_neighbours(kind: np.ndarray, pair_start: np.ndarray, pair_j: np.ndarray
     fill = count[:-1].copy()
     wall_f = np.empty(count[n_w], dtype=np.int64)
     for i in range(n_local):
+        if not scan[i]:
+            continue
         ki = kind[i]
         for k in range(pair_start[i], pair_start[i + 1]):
             j = pair_j[k]
@@ -192,8 +213,9 @@ class AdamiWall:
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``wall_neighbours`` of ``nlist``, rebuilt when the neighbour list is new."""
         if self._built_for is not nlist or self._lists is None:
-            self._lists = wall_neighbours(ps.kind, nlist.pair_start, nlist.pair_j,
-                                          ps.n_local, ps.n_total)
+            self._lists = wall_neighbours(ps.xb, ps.yb, ps.kind, nlist.pair_start,
+                                          nlist.pair_j, ps.n_local, ps.n_total,
+                                          nlist.radius)
             self._built_for = nlist
         return self._lists
 
