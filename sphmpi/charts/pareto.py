@@ -177,12 +177,19 @@ def _panel(ax: Any, ds: Any, metric: str, colours: dict[int, Any]) -> list[dict[
     ax.set_ylabel(_LABELS[metric])
     ax.set_title(_TITLES[metric], fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    hidden = [f"{x['variant']} r{x['resolution']}: "
-              + ("0 (its own reference)" if x["error"] == 0 else x["status"])
-              for x, d in zip(rows, drawable) if not d]
-    if hidden:
-        ax.text(0.0, -0.16, "not drawn: " + "; ".join(hidden), transform=ax.transAxes,
-                fontsize=6, va="top", wrap=True)
+    zero = [f"{x['variant']} r{x['resolution']}" for x, d in zip(rows, drawable)
+            if not d and x["error"] == 0]
+    bad = [f"{x['variant']} r{x['resolution']} ({x['status']})" for x, d in zip(rows, drawable)
+           if not d and x["error"] != 0]
+    notes = []
+    if zero:
+        notes.append(f"not drawn, deviation 0 (finest resolution is its own reference): "
+                     f"{len(zero)} points")
+    if bad:
+        notes.append("not drawn, no value: " + "; ".join(bad))
+    if notes:
+        ax.text(0.0, -0.13, "\n".join(notes), transform=ax.transAxes, fontsize=6.5, va="top",
+                wrap=True)
     return rows
 
 
