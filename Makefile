@@ -75,8 +75,9 @@ paper: $(STAMP)
 chart-stability: $(STAMP)
 	$(BIN)/sphmpi study stability --jobs 1 --out $(OUT)/studies/stability
 	$(BIN)/sphmpi chart stability $(OUT)/studies/stability/stability.nc \
-		-o $(OUT)/studies/stability/stability.png
-	cp $(OUT)/studies/stability/stability.png docs/stability.png
+		-o $(OUT)/studies/stability/stability_map.png
+	mkdir -p docs
+	cp $(OUT)/studies/stability/stability_map.png docs/stability.png
 
 # Accuracy against speed (sphmpi study accuracy, campaigns/accuracy.toml: 10 method variants
 # x R0/dL 10, 20, 40, ~25 min on one quiet core; complete cases are skipped on a re-run), the

@@ -199,6 +199,17 @@ def test_classification_of_statuses():
     assert classify("missing", None) == ("not_run", "")
 
 
+def test_chart_marks_completed_runs_that_are_suspect():
+    from sphmpi.charts.stability import category
+
+    assert category("stable", "", 0.99, 0.8) == "stable"
+    assert category("stable", "", 0.48, 4.5) == "stable/suspect"  # CFL 1: t_c halved
+    assert category("stable", "", 1.01, 5.0) == "stable/suspect"  # energy from nowhere
+    assert category("unstable", "through_wall") == "unstable/through_wall"
+    assert category("unstable", "") == "unstable/unknown"
+    assert category("failed", "") == "crashed"
+
+
 def test_scan_definition_and_bad_input():
     from sphmpi.study.stability import bad_input, scan_points
 
@@ -224,6 +235,7 @@ def _fake_case(case, case_dir: Path, status: str, reason: str = "") -> None:
         return
     summary = {"status": status, "message": "", "n_steps": 100, "final_time": 1e-7,
                "collapse_time": 1.6e-6 if status == "done" else None, "wall_seconds": 1.0,
+               "rayleigh_plesset_collapse_time": 1.64e-6,
                "config": case.config.to_dict()}
     if status == "unstable":
         summary["instability"] = {"reason": reason, "step": 100, "time": 1e-7, "x": 1e-5,
@@ -262,6 +274,7 @@ def test_study_classifies_synthetic_campaign_results_and_charts_them(tmp_path):
     assert got == [("stable", ""), ("unstable", "kinetic_energy"), ("no_collapse", ""),
                    ("crashed", ""), ("not_run", ""), ("bad_input", "")]
     assert results[0].max_kinetic_energy_ratio == pytest.approx(0.5)
+    assert results[0].collapse_time_ratio == pytest.approx(1.6 / 1.64)
     assert "support" in results[5].message and "ZeroDivision" in results[3].message
     path = study.write_results(results, tmp_path, {"scene": json.dumps({"resolution": 10})})
     import xarray as xr
@@ -279,5 +292,6 @@ def test_study_classifies_synthetic_campaign_results_and_charts_them(tmp_path):
     assert rc == 0 and png.stat().st_size > 10_000
     cells = png.with_suffix(".csv").read_text().splitlines()
     assert sum(",unstable/kinetic_energy," in c for c in cells) == 1
+    assert sum(",stable,stable," in c for c in cells) == 1
     assert sum(",bad_input," in c for c in cells) == 1
     assert sum(",not_run," in c for c in cells) == 252 - 5

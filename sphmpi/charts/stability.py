@@ -7,7 +7,12 @@ numbers of the adaptive step, then the paper's fixed step as its own
 column), h/dL on the vertical one, each cell coloured by how the run ended
 (stable, unstable by the detector's reason, no collapse, crashed, bad input,
 not run) and labelled with a short code for readers who cannot tell the
-colours apart. FILE.csv holds one row per cell.
+colours apart. Completed runs are labelled with t_c / t_RP (the 2D
+Rayleigh-Plesset time, Eq 6, r_inf = R_S) and drawn pale when they are
+suspect though not caught by the detector: t_c off by more than
+:data:`TC_TOLERANCE` or a kinetic energy above :data:`KE_PHYSICAL` times the
+far field's work P_inf pi R0^2 (measured 0.4-0.9 for sound settings; energy
+created by the method). FILE.csv holds one row per cell.
 """
 
 from __future__ import annotations
@@ -26,8 +31,15 @@ NAME = "stability"
 HELP = "stability map: outcome per kernel, time step, alpha and h/dL (from stability.nc)"
 
 #: category -> (colour, cell label, legend text); unstable runs by reason
+#: a completed run is suspect when |t_c / t_RP - 1| exceeds this [1] ...
+TC_TOLERANCE = 0.1
+#: ... or its largest kinetic energy exceeds this many P_inf pi R0^2 [1]
+KE_PHYSICAL = 2.0
+
 CATEGORIES: dict[str, tuple[str, str, str]] = {
-    "stable": ("#4daf4a", "", "stable (collapsed)"),
+    "stable": ("#4daf4a", "", "stable (collapsed; label t_c / t_RP)"),
+    "stable/suspect": ("#c7e9c0", "", f"completed, but t_c off > {100 * TC_TOLERANCE:g}% "
+                                      f"or KE > {KE_PHYSICAL:g} P_inf pi R0^2"),
     "unstable/non_finite": ("#e41a1c", "NaN", "unstable: non-finite values"),
     "unstable/density_bounds": ("#ff7f00", "rho", "unstable: density outside bounds"),
     "unstable/left_domain": ("#984ea3", "out", "unstable: liquid left the domain"),
@@ -40,7 +52,8 @@ CATEGORIES: dict[str, tuple[str, str, str]] = {
     "not_run": ("#ffffff", "", "not run"),
 }
 CSV_HEADER = ("kernel", "alpha", "time_step", "cfl", "dt_s", "h_over_dl", "category",
-              "outcome", "reason", "max_kinetic_energy_ratio", "message")
+              "outcome", "reason", "collapse_time_ratio", "max_kinetic_energy_ratio",
+              "message")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,8 +63,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="PNG to write; the plotted cells go to the same name .csv")
 
 
-def category(outcome: str, reason: str) -> str:
-    """Key of :data:`CATEGORIES` for a cell."""
+def category(outcome: str, reason: str, tc_ratio: float = 1.0, ke_ratio: float = 0.0) -> str:
+    """Key of :data:`CATEGORIES` for a cell (t_c / t_RP and KE_max / (P_inf pi R0^2) [1])."""
+    if outcome == "stable" and not (abs(tc_ratio - 1.0) <= TC_TOLERANCE
+                                    and ke_ratio <= KE_PHYSICAL):
+        return "stable/suspect"
     if outcome == "unstable":
         key = f"unstable/{reason}"
         return key if key in CATEGORIES else "unstable/unknown"
@@ -91,10 +107,11 @@ def cells(study: Any) -> list[tuple]:
                 for h in study["h_over_dl"].values:
                     c = study.sel(kernel=k, alpha=a, time_step=s, h_over_dl=h)
                     outcome, reason = str(c["outcome"].values), str(c["reason"].values)
+                    tc = float(c["collapse_time_ratio"].values)
+                    ke = float(c["max_kinetic_energy_ratio"].values)
                     out.append((str(k), float(a), str(s), float(study["cfl"].values[i]),
                                 float(study["dt"].values[i]), float(h),
-                                category(outcome, reason), outcome, reason,
-                                float(c["max_kinetic_energy_ratio"].values),
+                                category(outcome, reason, tc, ke), outcome, reason, tc, ke,
                                 str(c["message"].values)))
     return out
 
@@ -125,6 +142,8 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
             for row in by_panel.get((k, a), []):
                 x, y = steps.index(row[2]), hs.index(row[5])
                 colour, label, _ = CATEGORIES[row[6]]
+                if row[7] == "stable" and math.isfinite(row[9]):
+                    label = f"{row[9]:.2f}"
                 used.add(row[6])
                 ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, facecolor=colour,
                                        edgecolor="white", linewidth=1.0,

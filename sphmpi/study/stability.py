@@ -228,6 +228,7 @@ class Result:
     collapse_time: float = math.nan
     wall_seconds: float = math.nan
     max_kinetic_energy_ratio: float = math.nan
+    collapse_time_ratio: float = math.nan
 
 
 def _num(summary: Mapping[str, Any] | None, key: str) -> float:
@@ -275,13 +276,15 @@ def collect(points: list[Point], campaign: Any, directory: Path) -> list[Result]
         out.append(Result(p, outcome, reason, msg, case.dirname,
                           _num(chk.summary, "n_steps"), _num(chk.summary, "final_time"),
                           _num(chk.summary, "collapse_time"), _num(chk.summary, "wall_seconds"),
-                          kinetic_energy_ratio(case_dir, chk.summary) if chk.summary else math.nan))
+                          kinetic_energy_ratio(case_dir, chk.summary) if chk.summary else math.nan,
+                          _num(chk.summary, "collapse_time")
+                          / _num(chk.summary, "rayleigh_plesset_collapse_time")))
     return out
 
 
 CSV_COLUMNS = ("kernel", "time_step", "cfl", "dt", "alpha", "h_over_dl", "outcome", "reason",
-               "n_steps", "final_time_s", "collapse_time_s", "max_kinetic_energy_ratio",
-               "wall_seconds", "case", "message")
+               "n_steps", "final_time_s", "collapse_time_s", "collapse_time_ratio",
+               "max_kinetic_energy_ratio", "wall_seconds", "case", "message")
 
 
 def write_results(results: list[Result], directory: Path, attrs: Mapping[str, Any]) -> Path:
@@ -297,7 +300,8 @@ def write_results(results: list[Result], directory: Path, attrs: Mapping[str, An
             for k in ("outcome", "reason", "message", "case")}
     text["message"][...] = "not scanned"
     nums = {k: np.full(shape, np.nan) for k in ("n_steps", "final_time", "collapse_time",
-                                                "wall_seconds", "max_kinetic_energy_ratio")}
+                                                "wall_seconds", "max_kinetic_energy_ratio",
+                                                "collapse_time_ratio")}
     for r in results:
         p = r.point
         at = (KERNELS.index(p.kernel), steps.index(p.step), ALPHAS.index(p.alpha),
@@ -317,6 +321,8 @@ def write_results(results: list[Result], directory: Path, attrs: Mapping[str, An
         "collapse_time": ("s", "collapse time (void area <= 1% of its initial value)"),
         "wall_seconds": ("s", "wall-clock time of the run"),
         "max_kinetic_energy_ratio": ("1", "largest liquid kinetic energy over P_inf pi R0^2"),
+        "collapse_time_ratio": ("1", "collapse time over the 2D Rayleigh-Plesset time (Eq 6, "
+                                     "r_inf = R_S)"),
     }
     data = {k: (dims, v, {"units": long[k][0], "long_name": long[k][1]})
             for k, v in {**text, **nums}.items()}
@@ -348,6 +354,7 @@ def write_results(results: list[Result], directory: Path, attrs: Mapping[str, An
                      "h_over_dl": p.h_over_dl, "outcome": r.outcome, "reason": r.reason,
                      "n_steps": r.n_steps, "final_time_s": r.final_time,
                      "collapse_time_s": r.collapse_time,
+                     "collapse_time_ratio": r.collapse_time_ratio,
                      "max_kinetic_energy_ratio": r.max_kinetic_energy_ratio,
                      "wall_seconds": r.wall_seconds, "case": r.case, "message": r.message})
     atomic_write_text(path.with_suffix(".csv"), _csv(rows))
