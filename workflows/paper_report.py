@@ -436,6 +436,9 @@ def draw(fig: Figure, root: Path, figures: Path) -> tuple[bool, str]:
     cube = root / fig.campaign / "cube.nc"
     if not cube.is_file():
         return False, f"cube {cube} not found (campaign {fig.campaign} not run)"
+    done = cubes.open_cube(cube).attrs.get("n_cases_done", 1)
+    if not done:
+        return False, f"no case of campaign {fig.campaign} is done yet ({cube})"
     png = figures / f"{fig.name}.png"
     cmd = [sys.executable, "-m", "sphmpi.cli", "chart", fig.kind, str(cube), "-o", str(png),
            *fig.args]
@@ -593,6 +596,77 @@ def verdict_table(verdicts: Sequence[Verdict]) -> str:
                      rows)
 
 
+def stalled_collapse(src: Source) -> list[str]:
+    """For the cases of ``src`` that did not collapse: how far the cavity got.
+
+    Reads each case's timeseries.nc (the cube has no histories for runs that are not
+    done): the final equivalent radius R_eq/R0 and the simulated time.
+    """
+    import xarray as xr
+
+    c = src.cube
+    base = Path(src.path).resolve().parent / "cases"
+    out = []
+    for suffix in ("", "_reference"):
+        st = np.asarray(c[f"status{suffix}"].values).ravel()
+        names = np.asarray(c[f"case_name{suffix}"].values).ravel()
+        ids = np.asarray(c[f"case_id{suffix}"].values).ravel()
+        for status, n, i in zip(st, names, ids):
+            if str(status) != "no_collapse":
+                continue
+            d = base / f"{n}-{i}"
+            try:
+                cfg = json.loads((d / "summary.json").read_text())["config"]
+                with xr.open_dataset(d / "timeseries.nc", engine="netcdf4") as ts:
+                    r_end = float(ts["equivalent_radius"].values[-1])
+                    t_end = float(ts["time"].values[-1])
+            except (OSError, ValueError, KeyError):
+                continue
+            r0 = float(cfg["scene"]["cavity_radius"])
+            out.append(f"{n}: R_eq = {r_end / r0:.2f} R0 at t = {t_end * 1e6:.2f} us")
+    return out
+
+
+def differences(verdicts: Sequence[Verdict], src: dict[str, list[Source]]) -> list[str]:
+    """Bullet points: for each kind of disagreement, the numbers that explain it."""
+    out: list[str] = []
+    bad = [v for v in verdicts if v.reproduced is False]
+    if not bad:
+        return ["Every checked statement is reproduced."]
+    no_collapse = sorted({v.source for v in bad if "no_collapse" in v.evidence})
+    for label in no_collapse:
+        s = next((x for xs in src.values() for x in xs if x.label == label), None)
+        facts = stalled_collapse(s) if s is not None else []
+        out.append(f"- `{label}`: cases ran to the time limit (time.max_time_factor x the "
+                   "Rayleigh-Plesset time) without the void area falling to 1% "
+                   "(status no_collapse), so there is no collapse time to compare. How far "
+                   "the cavity got: " + ("; ".join(facts[:6]) if facts else "n/a")
+                   + (f" (and {len(facts) - 6} more)" if len(facts) > 6 else "") + ".")
+    g0 = [v for v in bad if v.figure == "Fig 6" and "1200 MPa" in v.statement]
+    if g0:
+        vals = []
+        for name in ("highres", "standoff", "paper_fig4_standoff_paper",
+                     "paper_fig4_standoff_r20"):
+            for s in src.get(name, []):
+                c = s.cube
+                if not (any(math.isclose(5e7, float(p)) for p in c["p_inf"].values)
+                        and any(abs(float(g)) < 1e-9 for g in c["standoff"].values)):
+                    continue
+                r = int(max(int(v) for v in c["resolution"].values))
+                pv = _sel(c, "peak_wall_pressure", standoff=0.0, p_inf=5e7, resolution=r)
+                if not math.isfinite(pv):
+                    continue
+                vals.append(f"{_f(pv / 1e6, '.0f')} MPa (`{s.label}`, R0/dL = {r})")
+        out.append("- gamma = 0 at 50 MPa, peak wall pressure against the paper's ~1200 MPa: "
+                   + "; ".join(vals) + ". The peak of the final collapse onto the wall "
+                   "depends on the method (dissipation: alpha, kernel) and on the resolution; "
+                   "the paper's value is at R0/dL = 133 with alpha = 1.")
+    other = [v for v in bad if v not in g0 and v.source not in no_collapse]
+    for v in other:
+        out.append(f"- {v.figure}, \"{v.statement}\" (`{v.source}`): {v.evidence}.")
+    return out
+
+
 def build_report(root: Path, docs: Path, charts: bool = True,
                  commit: str | None = None) -> tuple[str, list[Verdict]]:
     """Draw the figures (if ``charts``) and return (markdown, verdicts)."""
@@ -702,14 +776,23 @@ def build_report(root: Path, docs: Path, charts: bool = True,
            "'peak wall p' column is the run's every-step maximum (summary.json), which a "
            "sampled history can miss.", ""]
     n6 = len(verdicts)
-    if not src["highres"]:
-        md += [missing("highres") + " The Fig 6 statements are checked below on the stand-in "
-               "cubes at lower resolution, marked indicative.", ""]
+    hr_done = sum(int(x.cube.attrs.get("n_cases_done", 0)) for x in src["highres"])
+    if not hr_done:
+        md += [(missing("highres") if not src["highres"] else
+                f"*Cube `{src['highres'][0].label}`: no case done yet (the R0/dL = 133 "
+                "campaign runs in the background).*")
+               + " The Fig 6 statements are checked below on the stand-in cubes at lower "
+               "resolution, marked indicative.", ""]
     for name in ("highres", "standoff", "paper_fig4_standoff_paper"):
         for s in src[name]:
-            md += [f"Cube `{s.label}`, 50 MPa:", "", fig6_table(s), ""]
+            if s.cube.attrs.get("n_cases_done", 1):
+                md += [f"Cube `{s.label}`, 50 MPa:", "", fig6_table(s), ""]
             verdicts += check_fig6(s)
     md += ["**Ours:**", "", verdict_table(verdicts[n6:]), ""]
+
+    # --- why some statements are not reproduced: facts from the case directories
+    md += ["## What does not agree, and the measured facts behind it", ""]
+    md += differences(verdicts, src) + [""]
 
     # --- costs
     costs = {name: campaign_cost(src[name]) for name in CAMPAIGN_FILES if src[name]}
