@@ -86,7 +86,7 @@ def wall_neighbours(x: np.ndarray, y: np.ndarray, kind: np.ndarray, pair_start: 
             x_hi = max(x_hi, x[i])
             y_lo = min(y_lo, y[i])
             y_hi = max(y_hi, y[i])
-    # a liquid particle i with an owned wall neighbour j > i lies within radius of the box
+    # a liquid particle whose list holds an owned wall particle lies within radius of the box
     x_lo -= radius
     x_hi += radius
     y_lo -= radius
