@@ -395,39 +395,56 @@ def load_sources(root: Path, campaign: str) -> list[Source]:
     return [Source(campaign, name, c, str(path), len(vs)) for name, c in vs]
 
 
-def campaign_cost(sources: Sequence[Source]) -> dict[str, Any]:
-    """Cost of a campaign's cases: from each case's summary.json (done or not).
-
-    Returns a dict: cases, with_summary, statuses (status -> count), wall_s, core_s,
-    particle_steps.
-    """
-    out: dict[str, Any] = {"cases": 0, "with_summary": 0, "statuses": {}, "wall_s": 0.0,
-                           "core_s": 0.0, "particle_steps": 0.0}
+def case_costs(sources: Sequence[Source]) -> list[dict[str, Any]]:
+    """One record per case of the cubes: key (variant, standoff or "none", p_inf,
+    resolution), status, wall_s, core_s, particle_steps, read from each case's summary.json
+    (done or not: runs that did not collapse cost too; 0 without a summary)."""
+    out: list[dict[str, Any]] = []
     for src in sources:
         c = src.cube
         base = Path(src.path).resolve().parent / "cases"
-        for suffix in ("", "_reference"):
-            names = np.asarray(c[f"case_name{suffix}"].values).ravel()
-            ids = np.asarray(c[f"case_id{suffix}"].values).ravel()
-            stats = np.asarray(c[f"status{suffix}"].values).ravel()
-            for n, i, st in zip(names, ids, stats):
-                if not str(n):
-                    continue
-                out["cases"] += 1
-                summary = base / f"{n}-{i}" / "summary.json"
-                status = str(st)
-                try:
-                    s = json.loads(summary.read_text())
-                except (OSError, ValueError):
-                    s = None
-                if s is not None:
-                    w = float(s.get("wall_seconds") or 0.0)
-                    out["with_summary"] += 1
-                    out["wall_s"] += w
-                    out["core_s"] += w * float(s.get("ranks") or 1)
-                    out["particle_steps"] += float(s.get("n_particles") or 0) * float(
-                        s.get("n_steps") or 0)
-                out["statuses"][status] = out["statuses"].get(status, 0) + 1
+        points: list[tuple[Any, dict[str, Any], str]] = []
+        for p in c["p_inf"].values:
+            for r in c["resolution"].values:
+                points.append(("none", dict(p_inf=p, resolution=r), "_reference"))
+                points += [(float(g), dict(standoff=g, p_inf=p, resolution=r), "")
+                           for g in c["standoff"].values]
+        for g, at, suffix in points:
+            sel = c.sel(**at)
+            name = str(sel[f"case_name{suffix}"].values)
+            if not name:
+                continue
+            rec = {"key": (src.variant, g, float(at["p_inf"]), int(at["resolution"])),
+                   "status": str(sel[f"status{suffix}"].values), "wall_s": 0.0, "core_s": 0.0,
+                   "particle_steps": 0.0}
+            try:
+                summ = json.loads((base / f"{name}-{sel[f'case_id{suffix}'].values}"
+                                   / "summary.json").read_text())
+            except (OSError, ValueError):
+                summ = None
+            if summ is not None:
+                w = float(summ.get("wall_seconds") or 0.0)
+                rec.update(wall_s=w, core_s=w * float(summ.get("ranks") or 1),
+                           particle_steps=float(summ.get("n_particles") or 0)
+                           * float(summ.get("n_steps") or 0))
+            out.append(rec)
+    return out
+
+
+def campaign_cost(sources: Sequence[Source],
+                  only: set[tuple[Any, ...]] | None = None) -> dict[str, Any]:
+    """Sum of :func:`case_costs` over a campaign's cases (those whose key minus the variant
+    is in ``only``, if given): cases, statuses (status -> count), wall_s, core_s,
+    particle_steps."""
+    out: dict[str, Any] = {"cases": 0, "statuses": {}, "wall_s": 0.0, "core_s": 0.0,
+                           "particle_steps": 0.0}
+    for rec in case_costs(sources):
+        if only is not None and rec["key"][1:] not in only:
+            continue
+        out["cases"] += 1
+        out["statuses"][rec["status"]] = out["statuses"].get(rec["status"], 0) + 1
+        for k in ("wall_s", "core_s", "particle_steps"):
+            out[k] += rec[k]
     return out
 
 
@@ -810,14 +827,20 @@ def build_report(root: Path, docs: Path, charts: bool = True,
            f"{sum(k['core_s'] for k in papr) / 3600:.3f} core-hours (a smaller matrix: see the "
            "campaign files)."]
     a, b = COST_PAIR
-    if a in costs and b in costs and costs[a]["core_s"] > 0:
-        ka, kb = costs[a], costs[b]
-        md += ["", f"Same matrix (Fig 4, 8 stand-offs x 5 and 50 MPa + references, R0/dL = 20)"
-               f", both methods run here: the paper's settings cost "
-               f"{kb['core_s'] / ka['core_s']:.2f} x our default's core time "
-               f"({kb['core_s'] / 3600:.4f} against {ka['core_s'] / 3600:.4f} core-hours; "
-               f"{kb['particle_steps'] / max(ka['particle_steps'], 1):.2f} x the "
-               "particle-steps)."]
+    if src[a] and src[b]:
+        common = ({r["key"][1:] for r in case_costs(src[a])}
+                  & {r["key"][1:] for r in case_costs(src[b])})
+        ka, kb = campaign_cost(src[a], common), campaign_cost(src[b], common)
+        if ka["core_s"] > 0 and common:
+            md += ["", f"Same cases, both methods run here ({len(common)} cases of "
+                   f"`{a}` and `{b}`: "
+                   + ", ".join(f"{p / 1e6:g} MPa" for p in sorted({k[1] for k in common}))
+                   + f", R0/dL {', '.join(str(r) for r in sorted({k[2] for k in common}))}, "
+                   "the no-wall reference included): the paper's settings cost "
+                   f"{kb['core_s'] / ka['core_s']:.2f} x our default's core time "
+                   f"({kb['core_s'] / 3600:.4f} against {ka['core_s'] / 3600:.4f} core-hours;"
+                   f" {kb['particle_steps'] / max(ka['particle_steps'], 1):.2f} x the "
+                   "particle-steps)."]
     md += [""]
 
     # --- beyond the paper: what other studies of this repository measured
