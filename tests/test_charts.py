@@ -308,3 +308,24 @@ def test_report_no_collapse_is_not_reproduced_missing_is_not_checked() -> None:
                          status=np.full((3, 1, 1), status, dtype=object))
         v = rep.check_collapse_time_max(rep.Source("x", "default", cube, "x.nc"), 5e6, 40)
         assert v.reproduced is expected and f"3 {status}" in v.evidence
+
+
+def test_report_campaign_cost_reads_every_summary(tmp_path: Path) -> None:
+    rep = _report_module()
+    cube = make_cube([0.0, 1.0], [5e6, 5e7], [20])
+    cube["status"] = (cube["status"].dims, np.full((2, 2, 1), "no_collapse", dtype=object))
+    path = write_cube(cube, tmp_path / "c" / "cube.nc")
+    names = [*np.ravel(cube.case_name.values), *np.ravel(cube.case_name_reference.values)]
+    for k, name in enumerate(names):  # wall cases did not collapse: they still cost
+        d = tmp_path / "c" / "cases" / f"{name}-0123456789"
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps(
+            {"wall_seconds": 10.0 * (k + 1), "ranks": 2, "n_particles": 100, "n_steps": 50}))
+    src = rep.load_sources(tmp_path, "c")
+    cost = rep.campaign_cost(src)
+    assert cost["cases"] == 6 and cost["statuses"] == {"no_collapse": 4, "done": 2}
+    assert cost["wall_s"] == pytest.approx(10.0 * sum(range(1, 7)))
+    assert cost["core_s"] == pytest.approx(2 * cost["wall_s"])
+    assert cost["particle_steps"] == pytest.approx(6 * 100 * 50)
+    only = rep.campaign_cost(src, {("none", 5e7, 20)})
+    assert only["cases"] == 1
