@@ -17,15 +17,16 @@ collapse and records, for every point, how the run ended (:data:`OUTCOMES`):
 
 Scene (:data:`SCENE`): the free collapse (no wall), quarter domain, R0 = 100 um,
 R0/dL = 10, R_S = 3 R0, P_inf = 5 MPa: 628 liquid particles, t_c = 1.63 us,
-about 1 s of stepping per run at CFL 0.25 and 5 s at the paper's fixed
-dt = 1e-10 s (about 21 000 steps). The step-size and viscosity limits are
+0.3-1 s of stepping per run at CFL 0.25 and 3-8 s at the paper's fixed
+dt = 1e-10 s (about 18 000 steps), measured. The step-size and viscosity limits are
 local (a particle and its neighbours over one step) and scale with h/c at
 fixed h/dL, so the small scene shows the same limits as a fine one at far
-lower cost. Each case nevertheless costs 3-6 s of wall time, mostly the start
-of its ``mpiexec``/Python/numba process, so the full 3 x 7 x 3 x 4 = 252-point
-product (``--scan full``) takes about 25 minutes on one core; the default
-``--scan planes`` scans kernel x step x alpha at h = 1.3 dL and kernel x h x
-alpha at CFL 0.25 (the default method's values): 90 points, about 10 minutes.
+lower cost. Each case nevertheless costs 4-9 s of wall time (15 s at the fixed
+step), mostly the start of its ``mpiexec``/Python/numba process, so the full
+3 x 7 x 3 x 4 = 252-point product (``--scan full``) would take about 25-35
+minutes on one core; the default ``--scan planes`` scans kernel x step x
+alpha at h = 1.3 dL and kernel x h x alpha at CFL 0.25 (the default method's
+values): 90 points (87 run), measured 9.3 and 12.6 minutes.
 
 The scan runs through the campaign runner: the study writes
 ``DIR/campaign.toml`` with one ``[[variant]]`` per runnable point and
@@ -389,10 +390,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"study directory (default {DEFAULT_OUT})")
     parser.add_argument("--jobs", type=int, default=1, help="cases run at once (default 1)")
     parser.add_argument("--scan", choices=("full", "planes"), default="planes",
-                        help=f"planes (default, 90 points, ~10 min on one core): kernel x step "
+                        help=f"planes (default, 90 points, ~10-13 min on one core): kernel x step "
                              f"x alpha at h = {PLANE_H} dL and kernel x h x alpha at "
                              f"{PLANE_STEP}; full: the whole kernel x step x alpha x h product "
-                             "(252 points, ~25 min: each case costs 3-6 s, mostly process "
+                             "(252 points, ~25-35 min: each case costs 4-9 s, mostly process "
                              "start-up)")
     parser.add_argument("--quick", action="store_true",
                         help="6 points (each kernel at CFL 0.25 and 2, alpha 0.1, h 1.3 dL)")
