@@ -143,8 +143,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-separation", type=float, default=MIN_SEPARATION,
                         help=f"minimum time between peaks [t/t_inf] (default {MIN_SEPARATION})")
     parser.add_argument("--xlim", type=float, nargs=2, default=None,
-                        help="x range in the unit of --time-axis (default: from just before "
-                             "the first rise to the end)")
+                        help="x range in the unit of --time-axis (default: from a little "
+                             "before the first peak to the end)")
 
 
 def pick_standoffs(cube_standoffs: Sequence[float], want: Sequence[float] | None) -> list[float]:
@@ -215,20 +215,18 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
             x = np.array([h[col] for h in pts]) * scale
             y = np.array([h[6] for h in pts]) / 1e6
             line = ax.plot(x, y, lw=1.2, label=f"gamma = {g:g}")[0]
-            rise = np.flatnonzero(y > y.min() + 0.05 * (y.max() - y.min())) if y.size else []
-            if len(rise):
-                x_first.append(x[rise[0]])
             for pk in (q for q in peaks if q[0] == vname and q[3] == g):
                 xp = (pk[6] if args.time_axis == "us" else pk[5]) * scale
+                x_first.append(xp)
                 ax.plot(xp, pk[7] / 1e6, "v", color=line.get_color(), ms=7)
                 ax.annotate(f"{pk[4]}: {pk[7] / 1e6:.0f}", (xp, pk[7] / 1e6),
                             textcoords="offset points", xytext=(4, 4), fontsize=7,
                             color=line.get_color())
         if args.xlim:
             ax.set_xlim(*args.xlim)
-        elif x_first:
+        elif x_first:  # from a little before the first peak to the end of the records
             xmax = max(h[col] for h in hist if h[0] == vname) * scale
-            ax.set_xlim(min(x_first) - 0.1 * (xmax - min(x_first)), xmax)
+            ax.set_xlim(min(x_first) - 0.3 * (xmax - min(x_first)), xmax)
         ax.set_xlabel("time [us]" if args.time_axis == "us" else "t / t_inf [-]")
         ax.set_ylabel("wall probe pressure [MPa]")
         ax.set_title(f"variant {vname}" if len(names) > 1 else "wall probe (0.01 mm) under "
