@@ -471,7 +471,9 @@ def draw(fig: Figure, root: Path, figures: Path) -> tuple[bool, str]:
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in rows]
+    # a "|" inside a cell (e.g. |x - 1|) would end the cell: escape it
+    lines += ["| " + " | ".join(str(v).replace("|", "\\|") for v in row) + " |"
+              for row in rows]
     return "\n".join(lines)
 
 
@@ -498,32 +500,29 @@ def resolution_table(src: Source) -> str:
                       "max jet speed [m/s]", "status"), rows)
 
 
-def standoff_table(sources: Sequence[Source]) -> str:
-    """t_gamma/t_inf and p_max/p_c against gamma; one column pair per (source, P_inf)."""
+def standoff_table(sources: Sequence[Source], var: str, fmt: str) -> str:
+    """``var`` (collapse_time_ratio or peak_wall_pressure_ratio) against gamma; one column
+    per (cube, P_inf) at the cube's highest resolution; a case that is not done shows its
+    status."""
     cols = []
     for src in sources:
         r = int(max(int(v) for v in src.cube["resolution"].values))
         for p in src.cube["p_inf"].values:
             cols.append((src, float(p), r))
     gammas = sorted({float(g) for src in sources for g in src.cube["standoff"].values})
-    header = ["gamma"]
-    for src, p, r in cols:
-        tag = f"{src.campaign}{'/' + src.variant if src.n_variants > 1 else ''} r{r} " \
-              f"{p / 1e6:g} MPa"
-        header += [f"t_g/t_inf ({tag})", f"p_max/p_c ({tag})"]
+    header = ["gamma"] + [f"{src.campaign}{'/' + src.variant if src.n_variants > 1 else ''}, "
+                          f"R0/dL {r}, {p / 1e6:g} MPa" for src, p, r in cols]
     rows = []
     for g in gammas:
         row = [f"{g:g}"]
         for src, p, r in cols:
             c = src.cube
             if not any(abs(g - float(h)) < 1e-9 for h in c["standoff"].values):
-                row += ["", ""]
+                row.append("")
                 continue
             at = dict(standoff=g, p_inf=p, resolution=r)
             st = _statuses(c, **at)
-            t = _sel(c, "collapse_time_ratio", **at)
-            pr = _sel(c, "peak_wall_pressure_ratio", **at)
-            row += [_f(t, ".4f") if st == "done" else st, _f(pr, ".2f") if st == "done" else st]
+            row.append(_f(_sel(c, var, **at), fmt) if st == "done" else st)
         rows.append(row)
     return _md_table(header, rows)
 
@@ -751,8 +750,9 @@ def build_report(root: Path, docs: Path, charts: bool = True,
         md += ["t_gamma/t_inf and dimensionless peak wall pressure p_max/p_c "
                f"(p_c = c0 sqrt(rho0 P_inf) = {pc_text}) against "
                "gamma; columns name the cube (campaign) and resolution "
-               f"(cubes: {', '.join(f'`{s.label}`' for s in fig4)}):", "",
-               standoff_table(fig4), ""]
+               f"(cubes: {', '.join(f'`{s.label}`' for s in fig4)}).", "",
+               "t_gamma/t_inf:", "", standoff_table(fig4, "collapse_time_ratio", ".4f"), "",
+               "p_max/p_c:", "", standoff_table(fig4, "peak_wall_pressure_ratio", ".2f"), ""]
     n4 = len(verdicts)
     for s in fig4:
         r = int(max(int(v) for v in s.cube["resolution"].values))
