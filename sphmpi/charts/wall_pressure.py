@@ -210,7 +210,7 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
     for ax, vname in zip(axes[0], names):
         gammas = list(dict.fromkeys(h[3] for h in hist if h[0] == vname))
         x_first = []
-        for g in gammas:
+        for n_line, g in enumerate(gammas):
             pts = [h for h in hist if h[0] == vname and h[3] == g]
             x = np.array([h[col] for h in pts]) * scale
             y = np.array([h[6] for h in pts]) / 1e6
@@ -220,7 +220,7 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
                 x_first.append(xp)
                 ax.plot(xp, pk[7] / 1e6, "v", color=line.get_color(), ms=7)
                 ax.annotate(f"{pk[4]}: {pk[7] / 1e6:.0f}", (xp, pk[7] / 1e6),
-                            textcoords="offset points", xytext=(4, 4), fontsize=7,
+                            textcoords="offset points", xytext=(4, 4 + 9 * n_line), fontsize=7,
                             color=line.get_color())
         if args.xlim:
             ax.set_xlim(*args.xlim)
