@@ -704,7 +704,9 @@ def build_report(root: Path, docs: Path, charts: bool = True,
            + (f", sphmpi commit `{commit}`" if commit else "") + ". Every number below is "
            "computed by the script from the campaign cubes named beside it (under "
            f"`{root}`); nothing is typed by hand. The criteria that turn the paper's words "
-           "into a yes/no are stated in each row.",
+           "into a yes/no are stated in each row. `cube.nc @ abc1234567` names the sphmpi commit "
+           "that wrote the cube. Stand-offs are gamma = d/R0; t_inf is the no-wall collapse "
+           "time of the same P_inf and resolution; p_c = c0 sqrt(rho0 P_inf).",
            ""]
 
     def fig_block(names: Sequence[str]) -> list[str]:
