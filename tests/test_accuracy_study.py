@@ -64,6 +64,10 @@ def test_converged_value_richardson_finest_none() -> None:
     # oscillating or diverging: the finest value
     assert converged_value(res, [1.0, 1.2, 1.1])[:2] == (1.1, "finest")
     assert converged_value(res, [1.0, 1.1, 1.3])[:2] == (1.3, "finest")
+    # monotone but nearly linear (observed order 0.07): not in the asymptotic range, the
+    # extrapolation would run away; the finest value instead
+    value, how, order = converged_value(res, [2.34, 2.26, 2.18 + 0.0038])
+    assert how == "finest" and value == pytest.approx(2.1838) and math.isnan(order)
     # a constant quantity has nothing to extrapolate
     assert converged_value(res, [1.0, 1.0, 1.0])[:2] == (1.0, "finest")
     # not a constant refinement ratio

@@ -169,8 +169,12 @@ def _panel(ax: Any, ds: Any, metric: str, colours: dict[int, Any]) -> list[dict[
         for x in fr:
             ax.annotate(f"{x['variant']} r{x['resolution']}", (x["cost"], x["error"]),
                         textcoords="offset points", xytext=(5, 4), fontsize=7)
+    from matplotlib.ticker import NullFormatter
+
     ax.set_xscale("log")
     ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):  # decade labels only: minor labels overlap
+        axis.set_minor_formatter(NullFormatter())
     what = "free-collapse" if cost_name.endswith("symmetric") else (
         "wall-case" if cost_name.endswith("wall") else "all")
     ax.set_xlabel(f"cost of the {what} runs [core-seconds]")
@@ -218,7 +222,7 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
     cmap = plt.get_cmap("viridis")
     colours = {r: cmap(0.15 + 0.7 * k / max(1, len(resolutions) - 1))
                for k, r in enumerate(resolutions)}
-    fig, axes = plt.subplots(1, len(metrics), figsize=(6.2 * len(metrics), 5.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(6.8 * len(metrics), 5.6), squeeze=False)
     rows: list[dict[str, Any]] = []
     for ax, m in zip(axes[0], metrics):
         rows += _panel(ax, ds, m, colours)

@@ -1,4 +1,6 @@
-"""``sphmpi study accuracy CAMPAIGN.toml``: accuracy against cost of method variants.
+"""``sphmpi study accuracy CAMPAIGN.toml [--out DIR] [--jobs N] [--dry-run] [--score-only]``.
+
+Accuracy against cost of method variants.
 
 Runs a campaign with ``[[variant]]`` tables (e.g. ``campaigns/accuracy.toml``)
 through the campaign runner (:func:`sphmpi.campaign.cli.run_campaign`: the
@@ -69,6 +71,8 @@ __all__ = ["ACCURACY_FILE", "METRICS", "HELP", "NAME", "accuracy_dataset", "accu
 ACCURACY_FILE = "accuracy.nc"
 #: default study directory parent: out/studies/<campaign name>
 DEFAULT_ROOT = Path("out") / "studies"
+#: observed orders of convergence accepted for Richardson extrapolation (see converged_value)
+MIN_ORDER, MAX_ORDER = 0.5, 4.0
 #: wall quantity: (cube variable, deviation name, units, long name)
 WALL_QUANTITIES: tuple[tuple[str, str, str, str], ...] = (
     ("collapse_time", "tc_dev", "s", "collapse time t_gamma"),
@@ -111,7 +115,10 @@ def converged_value(resolutions: Sequence[float],
     q = r2/r1 = r3/r2 > 1, and they converge monotonically: f2 - f1 and
     f3 - f2 have the same sign and |f3 - f2| < |f2 - f1|. Then the observed
     order is p = ln((f2 - f1)/(f3 - f2)) / ln q and the extrapolated value
-    f3 + (f3 - f2)/(q^p - 1). Otherwise the finest finite value.
+    f3 + (f3 - f2)/(q^p - 1), used only when p is in [:data:`MIN_ORDER`,
+    :data:`MAX_ORDER`]: an observed order far from SPH's (1 to 2) means the
+    three values are not in the asymptotic range (p -> 0 extrapolates
+    without bound). Otherwise the finest finite value.
 
     Parameters
     ----------
@@ -137,7 +144,9 @@ def converged_value(resolutions: Sequence[float],
         if (q > 1 and math.isclose(r3 / r2, q, rel_tol=1e-9) and d1 != 0 and d2 != 0
                 and (d1 > 0) == (d2 > 0) and abs(d2) < abs(d1)):
             ratio = d1 / d2  # = q^p > 1
-            return f3 + d2 / (ratio - 1.0), "richardson", math.log(ratio) / math.log(q)
+            order = math.log(ratio) / math.log(q)
+            if MIN_ORDER <= order <= MAX_ORDER:
+                return f3 + d2 / (ratio - 1.0), "richardson", order
     return pts[-1][1], "finest", math.nan
 
 
@@ -369,8 +378,9 @@ def accuracy_dataset(campaign: Campaign, directory: Path, cube: Any) -> Any:
         "symmetric_reference": "2D Rayleigh-Plesset equation, paper Eq 6, r_inf = R_S, "
                                "collapse to R = 0.1 R0 (sphmpi.diagnostics.rayleigh_plesset)",
         "wall_reference": "the same variant's Richardson extrapolation over the resolutions "
-                          "(three finest, constant ratio, monotone convergence), else its "
-                          "finest-resolution value; see *_converged_method",
+                          "(three finest, constant ratio, monotone convergence, observed "
+                          f"order in [{MIN_ORDER}, {MAX_ORDER}]), else its finest-resolution "
+                          "value; see *_converged_method",
         "metrics": "; ".join(f"metric_{k}: {v[0]} against {v[1]}" for k, v in METRICS.items()),
     })
     return ds
@@ -508,6 +518,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true",
                         help="list the cases with their status and a cost estimate; run "
                              "nothing")
+    parser.add_argument("--score-only", action="store_true",
+                        help="run nothing: re-aggregate DIR/cube.nc from the case directories "
+                             "and score them (the runner would re-run unstable and "
+                             "no_collapse cases)")
 
 
 def run(args: argparse.Namespace, log: logging.Logger) -> int:
@@ -518,7 +532,7 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
     import xarray as xr
 
     from sphmpi.campaign.cli import run_campaign
-    from sphmpi.campaign.cube import CUBE_FILE
+    from sphmpi.campaign.cube import CUBE_FILE, aggregate
     from sphmpi.campaign.runner import EXIT_INTERRUPTED, default_mpiexec
     from sphmpi.campaign.spec import CampaignError, load_campaign
 
@@ -533,7 +547,13 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
     if not mpiexec or shutil.which(mpiexec[0]) is None:
         raise CampaignError(f"--mpiexec '{args.mpiexec or mpiexec[0]}': no such program")
     t0 = time.monotonic()
-    rc = run_campaign(campaign, out, args.jobs, log, mpiexec)
+    if args.score_only:
+        if not (out / "cases").is_dir():
+            raise CampaignError(f"--score-only: '{out}' holds no cases; run the study first")
+        aggregate(out, campaign=campaign)
+        rc = 0
+    else:
+        rc = run_campaign(campaign, out, args.jobs, log, mpiexec)
     if rc == EXIT_INTERRUPTED:
         return rc
     cube_path = out / CUBE_FILE
