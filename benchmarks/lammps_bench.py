@@ -404,6 +404,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="skip Wendland against LAMMPS with the same cutoff")
     p.add_argument("--work", type=Path, default=None, help="scratch directory (default: temp)")
     args = p.parse_args(argv)
+    args.lammps = args.lammps.resolve()  # LAMMPS runs in its scratch directory
     lmp, mpiexec, _ = lammps_paths(args.lammps)
     if not (lmp.exists() and mpiexec.exists()):
         print(f"lammps_bench: no LAMMPS at {args.lammps} (bin/lmp, bin/mpiexec). Install it "
