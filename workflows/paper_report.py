@@ -453,9 +453,11 @@ def draw(fig: Figure, root: Path, figures: Path) -> tuple[bool, str]:
     cube = root / fig.campaign / "cube.nc"
     if not cube.is_file():
         return False, f"cube {cube} not found (campaign {fig.campaign} not run)"
-    done = cubes.open_cube(cube).attrs.get("n_cases_done", 1)
-    if not done:
-        return False, f"no case of campaign {fig.campaign} is done yet ({cube})"
+    c = cubes.open_cube(cube)
+    statuses = [str(v) for n in ("status", "status_reference") for v in np.ravel(c[n].values)]
+    if "done" not in statuses:  # nothing to plot: say what the cases are instead
+        _, text = _unchecked(statuses)
+        return False, f"no case of campaign {fig.campaign} is done (status: {text}; {cube})"
     png = figures / f"{fig.name}.png"
     cmd = [sys.executable, "-m", "sphmpi.cli", "chart", fig.kind, str(cube), "-o", str(png),
            *fig.args]
