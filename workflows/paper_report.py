@@ -854,7 +854,8 @@ def build_report(root: Path, docs: Path, charts: bool = True,
     mine = {f"{f.name}.png" for f in FIGURES}
     extra = [(REPO / rel, text) for rel, text in BEYOND]
     extra += [(f, "study report") for f in sorted(docs.glob("*.md")) if f.name != "results.md"]
-    extra += [(f, "figure") for f in sorted((docs / "figures").glob("*.png"))
+    extra += [(f, "figure") for f in sorted([*docs.glob("*.png"),
+                                              *(docs / "figures").glob("*.png")])
               if f.name not in mine]
     listed = [f"- [{_rel(f, docs)}]({_rel(f, docs)}): {text}" for f, text in extra
               if f.is_file()]
