@@ -59,10 +59,11 @@ campaign-resolution campaign-standoff campaign-highres: campaign-%: $(STAMP)
 # The paper's figures (docs/results.md, docs/figures/): run the campaigns behind them, one
 # case at a time (complete cases are skipped; exit code 1 = some case did not collapse, which
 # the report shows, so it does not stop the target), then draw and check everything.
-# The R0/dL = 133 Fig 6 campaign is long: run it with `make campaign-highres` (the report
-# uses its cube when it exists and says so when it does not).
+# The R0/dL = 133 Fig 6 campaign (highres) comes last and is long (~15-30 min per case on
+# this 2-core machine): it checkpoints every 300 s, so stopping make (SIGTERM, Ctrl-C) and
+# running it again resumes the case in flight; PAPER_CAMPAIGNS="..." picks a subset.
 PAPER_CAMPAIGNS ?= resolution standoff paper_fig5_outlines paper_fig4_standoff_r20 \
-	paper_fig2_resolution_paper paper_fig4_standoff_paper
+	paper_fig2_resolution_paper paper_fig4_standoff_paper highres
 paper: $(STAMP)
 	@for c in $(PAPER_CAMPAIGNS); do \
 		$(BIN)/sphmpi campaign run campaigns/$$c.toml --jobs 1 --out $(OUT)/campaigns/$$c; \
