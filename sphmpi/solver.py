@@ -373,7 +373,7 @@ class Simulation:
     # -- diagnostics ------------------------------------------------------------
     def diagnostics(self) -> dict[str, float]:
         """Current values of the SERIES quantities (SI units)."""
-        ps, geo, g, sph = self.ps, self.geo, self.grids, self.cfg.sph
+        ps, geo, g = self.ps, self.geo, self.grids
         dom = self.domain
         nv = len(g.void_x)
         phi, wsum, pw = self._interpolate(np.concatenate([g.void_x, g.probe_x]),

@@ -314,7 +314,7 @@ def test_report_campaign_cost_reads_every_summary(tmp_path: Path) -> None:
     rep = _report_module()
     cube = make_cube([0.0, 1.0], [5e6, 5e7], [20])
     cube["status"] = (cube["status"].dims, np.full((2, 2, 1), "no_collapse", dtype=object))
-    path = write_cube(cube, tmp_path / "c" / "cube.nc")
+    write_cube(cube, tmp_path / "c" / "cube.nc")
     names = [*np.ravel(cube.case_name.values), *np.ravel(cube.case_name_reference.values)]
     for k, name in enumerate(names):  # wall cases did not collapse: they still cost
         d = tmp_path / "c" / "cases" / f"{name}-0123456789"

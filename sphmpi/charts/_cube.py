@@ -43,6 +43,28 @@ def add_cube_arguments(parser: argparse.ArgumentParser) -> None:
                              "coordinate; default: every variant, as separate lines)")
 
 
+def load_netcdf(path: str | Path, what: str, hint: str) -> "xr.Dataset":
+    """A netCDF file read whole into memory (the file is closed again).
+
+    ``what`` names the file in messages, ``hint`` says how to make it.
+
+    Raises
+    ------
+    ConfigError
+        The file does not exist or cannot be read (exit code 2, one line).
+    """
+    import xarray as xr
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{what} does not exist ({hint})")
+    try:
+        with xr.open_dataset(p, engine="netcdf4") as ds:
+            return ds.load()
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{what} cannot be read: {exc}") from None
+
+
 def open_cube(path: str | Path) -> "xr.Dataset":
     """Open a campaign cube, loaded into memory (the file is closed again).
 
@@ -51,16 +73,8 @@ def open_cube(path: str | Path) -> "xr.Dataset":
     ConfigError
         The file does not exist or is not a sphmpi cube.
     """
-    import xarray as xr
-
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"cube '{p}' does not exist (run sphmpi campaign run/aggregate first)")
-    try:
-        with xr.open_dataset(p, engine="netcdf4") as ds:
-            cube = ds.load()
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"cube '{p}' cannot be read: {exc}") from None
+    cube = load_netcdf(p, f"cube '{p}'", "run sphmpi campaign run/aggregate first")
     for dim in ("standoff", "p_inf", "resolution"):
         if dim not in cube.dims:
             raise ConfigError(f"'{p}' is not a sphmpi campaign cube (no '{dim}' dimension)")

@@ -90,19 +90,13 @@ def load_accuracy(path: str | Path) -> Any:
     ConfigError
         Missing file, or neither an accuracy file nor a campaign cube.
     """
-    import xarray as xr
-
     from sphmpi.campaign.spec import CampaignError, parse_campaign
     from sphmpi.study.accuracy import accuracy_dataset
 
+    from ._cube import load_netcdf
+
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"'{p}' does not exist (run sphmpi study accuracy first)")
-    try:
-        with xr.open_dataset(p, engine="netcdf4") as ds:
-            ds = ds.load()
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"'{p}' cannot be read: {exc}") from None
+    ds = load_netcdf(p, f"'{p}'", "run sphmpi study accuracy first")
     if any(str(v).startswith("metric_") for v in ds.data_vars):
         return ds
     if "campaign_toml" not in ds.attrs or "case_name" not in ds:

@@ -25,7 +25,7 @@ from typing import Any
 
 from sphmpi.config import ConfigError
 
-from ._cube import csv_path, pyplot, save_figure, write_csv
+from ._cube import csv_path, load_netcdf, pyplot, save_figure, write_csv
 
 NAME = "stability"
 HELP = "stability map: outcome per kernel, time step, alpha and h/dL (from stability.nc)"
@@ -76,16 +76,8 @@ def category(outcome: str, reason: str, tc_ratio: float = 1.0, ke_ratio: float =
 
 def open_study(path: str | Path) -> Any:
     """The study dataset, loaded (ConfigError if missing or not a stability study)."""
-    import xarray as xr
-
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"study file '{p}' does not exist (run sphmpi study stability first)")
-    try:
-        with xr.open_dataset(p, engine="netcdf4") as ds:
-            study = ds.load()
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"study file '{p}' cannot be read: {exc}") from None
+    study = load_netcdf(p, f"study file '{p}'", "run sphmpi study stability first")
     for dim in ("kernel", "time_step", "alpha", "h_over_dl"):
         if dim not in study.dims or "outcome" not in study:
             raise ConfigError(f"'{p}' is not a sphmpi stability study (no '{dim}' dimension "
