@@ -367,8 +367,8 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
         lines += ["", "## Time to solution: the whole gamma = 1.2, 5 MPa, R0/dL = 40 collapse, "
                   "2 ranks", "",
                   "sphmpi: its default method (Wendland C2, CFL dt, half domain, liquid radius "
-                  "4 R0, early stop at t_c (1 + margin)). LAMMPS: the paper's settings on the "
-                  "full domain for the same physical time (t_end of the sphmpi run) at "
+                  "4 R0, t_end = auto: the collapse detected and the wall pressure decayed). "
+                  "LAMMPS: the paper's settings on the full domain for the same physical time (t_end of the sphmpi run) at "
                   "dt = 1e-10 s.", "",
                   "| code | particles | steps | simulated time [us] | process s (median) | "
                   "repeats [s] |", "|---|---|---|---|---|---|",
