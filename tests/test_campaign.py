@@ -600,6 +600,36 @@ def test_sigterm_keeps_the_checkpoint_and_the_rerun_resumes_it(tmp_path: Path) -
 
 
 @pytest.mark.slow
+def test_sigkilled_runner_leaves_a_checkpoint_the_rerun_resumes(tmp_path: Path) -> None:
+    """A runner killed outright (end of a session) cannot move its case aside: the
+    next run finds the checkpointed directory and resumes it."""
+    extra = "[output]\nevery = 5\ncheckpoint_every = 20\n"
+    f = write_campaign(tmp_path / "k.toml", "k", "0.6", extra)
+    out = tmp_path / "k"
+    proc = subprocess.Popen([*CAMPAIGN, "run", str(f), "--out", str(out)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            tmp = out / "cases" / ".tmp"
+            if tmp.is_dir() and any(tmp.glob("*/checkpoints/ckpt_*.h5")):
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    deadline = time.monotonic() + 20  # the watchdog stops the orphaned case
+    while processes_mentioning(str(out / "cases")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    r = campaign("run", f, "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "resuming from the checkpoint" in r.stderr
+    assert not any((out / "cases" / ".tmp").iterdir())
+
+
+@pytest.mark.slow
 def test_snakemake_workflow_gives_the_same_cube(smoke_run: tuple[Path, float],
                                                  tmp_path: Path) -> None:
     if importlib.util.find_spec("snakemake") is None:

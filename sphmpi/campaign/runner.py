@@ -412,10 +412,17 @@ class CampaignRunner:
         """
         camp = self.campaign
         # leftovers of earlier runners go, but for the checkpointed runs of this
-        # campaign's cases that _run_case resumes
+        # campaign's cases, which _run_case resumes: those stopped by SIGTERM
+        # (<case>.partial) and those of a runner that was killed (<case>.<pid>)
+        by_dirname = {c.dirname: c for c in camp.cases}
         keep = {self._partial(c).name for c in camp.cases}
-        for stale in (self.out / CASES / TMP).iterdir():
+        for stale in sorted((self.out / CASES / TMP).iterdir()):
             if stale.name in keep:
+                continue
+            case = by_dirname.get(stale.name.rsplit(".", 1)[0])
+            if (case is not None and stale.is_dir() and list_checkpoints(stale)
+                    and not self._partial(case).exists()):
+                os.replace(stale, self._partial(case))
                 continue
             shutil.rmtree(stale, ignore_errors=True) if stale.is_dir() else stale.unlink()
         atomic_write_text(self.out / CAMPAIGN_FILE, camp.text)
