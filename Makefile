@@ -31,12 +31,16 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
-# Single-core throughput per kernel and resolution, 1 vs 2 ranks side by side, and the
-# flop/byte floor (fraction of the machine's rates reached).
+# Single-core throughput per kernel and resolution, 1 vs 2 ranks side by side, the
+# flop/byte floor (fraction of the machine's rates reached), and sphmpi against LAMMPS
+# when LAMMPS is installed (make bench-lammps installs it).
 bench: $(STAMP)
 	$(BIN)/python benchmarks/throughput.py --out benchmarks/results/throughput.md
 	$(BIN)/python benchmarks/scaling.py --resolution 40 --out benchmarks/results/scaling.md
 	$(BIN)/python benchmarks/floor.py --resolution 40 --out benchmarks/results/floor.md
+	@if [ -x $(LAMMPS_VENV)/bin/lmp ]; then $(MAKE) --no-print-directory bench-lammps; \
+	else echo "bench: LAMMPS is not installed, so no side-by-side table;" \
+		"make bench-lammps installs it (pip, into $(LAMMPS_VENV)) and runs it"; fi
 
 # sphmpi against LAMMPS's SPH package, side by side. LAMMPS is not a dependency of
 # sphmpi: it is installed from PyPI into its own environment, .lammps-venv.
