@@ -535,25 +535,33 @@ def test_failing_case_others_complete_exit_1(tmp_path: Path) -> None:
     assert check_case(case, out / "cases" / case.dirname).status == "no_collapse"
 
 
+def signal_runner_when(f: Path, out: Path, pattern: str, sig: int, timeout: float
+                       ) -> tuple[int, str]:
+    """Start ``campaign run``, send ``sig`` once a file matching ``pattern`` exists
+    under cases/.tmp; returns (exit code, stderr)."""
+    proc = subprocess.Popen([*CAMPAIGN, "run", str(f), "--out", str(out)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            tmp = out / "cases" / ".tmp"
+            if tmp.is_dir() and any(tmp.glob(pattern)):
+                break
+            time.sleep(0.05)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, err
+
+
 @pytest.mark.slow
 def test_sigterm_stops_cases_exit_4(tmp_path: Path) -> None:
     f = write_campaign(tmp_path / "term.toml", "term", "0.6")
     out = tmp_path / "term"
-    proc = subprocess.Popen([*CAMPAIGN, "run", str(f), "--out", str(out)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            tmp = out / "cases" / ".tmp"
-            if tmp.is_dir() and any(tmp.glob("*/run.log")):
-                break
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 4, err
+    rc, err = signal_runner_when(f, out, "*/run.log", signal.SIGTERM, 60)
+    assert rc == 4, err
     assert "SIGTERM" in err
     assert processes_mentioning(str(out / "cases")) == []
     state = json.loads((out / "state.json").read_text())
@@ -567,21 +575,8 @@ def test_sigterm_keeps_the_checkpoint_and_the_rerun_resumes_it(tmp_path: Path) -
     extra = "[output]\nevery = 5\ncheckpoint_every = 20\n"
     f = write_campaign(tmp_path / "ck.toml", "ck", "0.6", extra)
     out = tmp_path / "ck"
-    proc = subprocess.Popen([*CAMPAIGN, "run", str(f), "--out", str(out)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            tmp = out / "cases" / ".tmp"
-            if tmp.is_dir() and any(tmp.glob("*/checkpoints/ckpt_*.h5")):
-                break
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 4, err
+    rc, err = signal_runner_when(f, out, "*/checkpoints/ckpt_*.h5", signal.SIGTERM, 120)
+    assert rc == 4, err
     partial = list((out / "cases" / ".tmp").glob("*.partial"))
     assert len(partial) == 1 and list((partial[0] / "checkpoints").glob("ckpt_*.h5"))
     name = partial[0].name.removesuffix(".partial")
@@ -606,20 +601,7 @@ def test_sigkilled_runner_leaves_a_checkpoint_the_rerun_resumes(tmp_path: Path) 
     extra = "[output]\nevery = 5\ncheckpoint_every = 20\n"
     f = write_campaign(tmp_path / "k.toml", "k", "0.6", extra)
     out = tmp_path / "k"
-    proc = subprocess.Popen([*CAMPAIGN, "run", str(f), "--out", str(out)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            tmp = out / "cases" / ".tmp"
-            if tmp.is_dir() and any(tmp.glob("*/checkpoints/ckpt_*.h5")):
-                break
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    signal_runner_when(f, out, "*/checkpoints/ckpt_*.h5", signal.SIGKILL, 120)
     deadline = time.monotonic() + 20  # the watchdog stops the orphaned case
     while processes_mentioning(str(out / "cases")) and time.monotonic() < deadline:
         time.sleep(0.1)
