@@ -35,8 +35,9 @@ from mpi4py import MPI
 from sphmpi import __version__
 from sphmpi.config import Config
 from sphmpi.diagnostics.collapse import collapse_time, run_results
-from sphmpi.diagnostics.probes import (ProbeGrids, interpolate_at_points, liquid_statistics,
-                                       make_probe_grids, mean_probe_pressure)
+from sphmpi.diagnostics.probes import (VOID_PHI, ProbeGrids, interpolate_at_points,
+                                       liquid_statistics, make_probe_grids,
+                                       mean_probe_pressure)
 from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time
 from sphmpi.io.checkpoint import Checkpoint, write_checkpoint
 from sphmpi.io.timeseries import config_to_toml
@@ -47,7 +48,8 @@ from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list,
                                         max_displacement2, sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, update_eos
 from sphmpi.numerics.wall import AdamiWall
-from sphmpi.parallel.slabs import SlabDomain, balanced_cuts
+from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, SlabDomain, balanced_cuts,
+                                   particle_work)
 from sphmpi.physics.eos import tait_b
 from sphmpi.physics.kernels import lattice_gradient_factor
 from sphmpi.scene.boundary import ring_inner_radius, set_farfield_velocity, sink_fit_sums
@@ -144,6 +146,13 @@ class Simulation:
         self.grad_scale = (1.0 / lattice_gradient_factor(cfg.sph.kernel, cfg.sph.h_over_dl)
                            if cfg.sph.gradient_correction == "lattice" else 1.0)
         self.grids: ProbeGrids = make_probe_grids(self.geo, cfg.mirror_planes)
+        g = self.grids
+        # the points of diagnostics(): void grid then probe (the void ones capped)
+        self._diag_x = np.concatenate([g.void_x, g.probe_x])
+        self._diag_y = np.concatenate([g.void_y, g.probe_y])
+        self._diag_cap = np.concatenate([np.full(len(g.void_x), VOID_PHI),
+                                         np.full(len(g.probe_x), np.inf)])
+        self._probe_cap = np.full(len(g.probe_x), np.inf)
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init)
@@ -235,8 +244,8 @@ class Simulation:
             ps.x[: ps.n_local], ps.y[: ps.n_local] = x_now, y_now
             dom.exchange_ghosts(ps)
         else:
-            dom.cuts = balanced_cuts(np.concatenate(dom.comm.allgather(
-                ps.x if dom.axis == "x" else ps.y)), dom.size)
+            coords = np.concatenate(dom.comm.allgather(ps.x if dom.axis == "x" else ps.y))
+            dom.cuts = balanced_cuts(coords, np.ones(len(coords)), dom.size)
             self.nlist = self._rebuild()
 
     # -- phases -----------------------------------------------------------------
@@ -265,8 +274,10 @@ class Simulation:
         """Migrate, re-balance, sort owned particles by cell, new halo and Verlet list."""
         ps, geo, dom = self.ps, self.geo, self.domain
         self._check_positions()
+        old = getattr(self, "nlist", None)  # None at the first build: count particles
+        dom.rebalance_if_needed(ps, None if old is None else particle_work(
+            old.pair_start, ps.n_local, PARTICLE_WORK_IN_PAIRS))
         dom.migrate(ps)
-        dom.rebalance_if_needed(ps)
         sort_owned_by_cell(ps, geo.support + geo.skin)
         dom.build_halo(ps)
         return build_neighbour_list(ps, geo.support, geo.skin, sort=False)
@@ -376,9 +387,8 @@ class Simulation:
         ps, geo, g = self.ps, self.geo, self.grids
         dom = self.domain
         nv = len(g.void_x)
-        phi, wsum, pw = self._interpolate(np.concatenate([g.void_x, g.probe_x]),
-                                          np.concatenate([g.void_y, g.probe_y]))
-        void_area = (float(np.count_nonzero(phi[:nv] < 0.5)) * g.void_cell_area
+        phi, wsum, pw = self._interpolate(self._diag_x, self._diag_y, self._diag_cap)
+        void_area = (float(np.count_nonzero(phi[:nv] < VOID_PHI)) * g.void_cell_area
                      * self.symmetry_factor)
         probe = mean_probe_pressure(wsum[nv:], pw[nv:])
         count, mass, ke, vmax, jet, rmin, rmax = liquid_statistics(
@@ -406,28 +416,33 @@ class Simulation:
             "kinetic_energy": ke,
         }
 
-    def _interpolate(self, pts_x: np.ndarray, pts_y: np.ndarray
+    def _interpolate(self, pts_x: np.ndarray, pts_y: np.ndarray, phi_cap: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """phi, liquid Shepard weight and weighted pressure at points [m] (all ranks)."""
+        """phi, liquid Shepard weight and weighted pressure at points [m] (all ranks);
+        ``phi_cap`` as in :func:`interpolate_at_points`."""
         ps, geo, grid, dom = self.ps, self.geo, self.nlist.grid, self.domain
-        # each rank evaluates the points of its own slab with all the particles it
-        # holds (owned, neighbour and mirror ghosts cover one support around it)
-        mine = np.nonzero(dom.owns(pts_x, pts_y))[0]
-        dom.exchange_scalar(ps, "rho")
-        out = np.zeros((3, len(pts_x)))
-        phi, wsum, pw = (np.zeros(len(mine)) for _ in range(3))
-        interpolate_at_points(pts_x[mine], pts_y[mine], ps.x, ps.y, ps.m, ps.rho, ps.kind,
-                              ps.n_total, grid.cell_start, grid.cell_index, grid.x0, grid.y0,
+        # each rank adds the share of its owned particles (and their mirror images)
+        # at the points within one support of its slab; one sum over ranks completes
+        # them (no density exchange to the ghosts, one collective per call)
+        near = np.nonzero(dom.near(pts_x, pts_y, geo.support))[0]
+        part = np.zeros((3, len(near)))
+        interpolate_at_points(pts_x[near], pts_y[near], ps.x, ps.y, ps.m, ps.rho, ps.kind,
+                              dom.image_of, grid.cell_start, grid.cell_index, grid.x0, grid.y0,
                               grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
-                              geo.support, self.cfg.sph.rho0, self.b, phi, wsum, pw)
-        out[0, mine], out[1, mine], out[2, mine] = phi, wsum, pw
+                              geo.support, self.cfg.sph.rho0, self.b, phi_cap[near],
+                              part[0], part[1], part[2])
+        if dom.size == 1 and len(near) == len(pts_x):
+            return part[0], part[1], part[2]
+        out = np.zeros((3, len(pts_x)))
+        out[:, near] = part
         phi, wsum, pw = dom.sum(out)
         return phi, wsum, pw
 
     def track_peak(self) -> None:
         """Update the peak wall probe pressure; called every step, since the
         pressure pulses of the collapse last only a few steps."""
-        _, wsum, pw = self._interpolate(self.grids.probe_x, self.grids.probe_y)
+        _, wsum, pw = self._interpolate(self.grids.probe_x, self.grids.probe_y,
+                                        self._probe_cap)
         p = mean_probe_pressure(wsum, pw)
         st = self.state
         if p > st.peak_wall_pressure:

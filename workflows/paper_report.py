@@ -111,8 +111,13 @@ CAMPAIGN_FILES: dict[str, str] = {
 #: the campaigns of the paper's figures with the default method / with the paper's settings
 DEFAULT_CAMPAIGNS = ("resolution", "standoff", "paper_fig5_outlines", "highres")
 PAPER_CAMPAIGNS = ("paper_fig2_resolution_paper", "paper_fig4_standoff_paper")
-#: the pair that compares the two methods' cost on the same matrix
-COST_PAIR = ("paper_fig4_standoff_r20", "paper_fig4_standoff_paper")
+#: pairs (default method, paper's settings) of campaigns run here on overlapping matrices:
+#: their common cases compare the two methods' cost directly
+COST_PAIRS = (("resolution", "paper_fig2_resolution_paper"),
+              ("paper_fig4_standoff_r20", "paper_fig4_standoff_paper"))
+#: the paper's fixed time step [s] (preset "paper"), for the cost estimate of the matrix
+#: the paper's settings were not run on here
+PAPER_DT = 1e-10
 
 
 # ----------------------------------------------------------------------------- verdicts
@@ -397,8 +402,9 @@ def load_sources(root: Path, campaign: str) -> list[Source]:
 
 def case_costs(sources: Sequence[Source]) -> list[dict[str, Any]]:
     """One record per case of the cubes: key (variant, standoff or "none", p_inf,
-    resolution), status, wall_s, core_s, particle_steps, read from each case's summary.json
-    (done or not: runs that did not collapse cost too; 0 without a summary)."""
+    resolution), status, wall_s, core_s, particle_steps, particles, final_time [s], read
+    from each case's summary.json (done or not: runs that did not collapse cost too; 0
+    without a summary)."""
     out: list[dict[str, Any]] = []
     for src in sources:
         c = src.cube
@@ -416,7 +422,7 @@ def case_costs(sources: Sequence[Source]) -> list[dict[str, Any]]:
                 continue
             rec = {"key": (src.variant, g, float(at["p_inf"]), int(at["resolution"])),
                    "status": str(sel[f"status{suffix}"].values), "wall_s": 0.0, "core_s": 0.0,
-                   "particle_steps": 0.0}
+                   "particle_steps": 0.0, "particles": 0, "final_time": 0.0}
             try:
                 summ = json.loads((base / f"{name}-{sel[f'case_id{suffix}'].values}"
                                    / "summary.json").read_text())
@@ -426,7 +432,9 @@ def case_costs(sources: Sequence[Source]) -> list[dict[str, Any]]:
                 w = float(summ.get("wall_seconds") or 0.0)
                 rec.update(wall_s=w, core_s=w * float(summ.get("ranks") or 1),
                            particle_steps=float(summ.get("n_particles") or 0)
-                           * float(summ.get("n_steps") or 0))
+                           * float(summ.get("n_steps") or 0),
+                           particles=int(summ.get("n_particles") or 0),
+                           final_time=float(summ.get("final_time") or 0.0))
             out.append(rec)
     return out
 
@@ -567,6 +575,60 @@ def cost_table(costs: dict[str, dict[str, Any]]) -> str:
                      f"{k['core_s'] / 3600:.3f}", f"{k['particle_steps']:.3g}"))
     return _md_table(("campaign", "file", "cases", "status", "wall time [s] (sum of cases)",
                       "core-hours", "particle-steps"), rows)
+
+
+def cost_comparison(src: dict[str, list[Source]]) -> list[str]:
+    """Report lines: the two methods' core time on the cases both ran here (per pair of
+    COST_PAIRS and together), and an estimate of the paper's settings on the whole
+    default-method matrix (DEFAULT_CAMPAIGNS)."""
+    md: list[str] = []
+    ours = theirs = ours_ps = theirs_ps = 0.0
+    n_common = 0
+    for a, b in COST_PAIRS:
+        if not (src.get(a) and src.get(b)):
+            continue
+        common = ({r["key"][1:] for r in case_costs(src[a])}
+                  & {r["key"][1:] for r in case_costs(src[b])})
+        ka, kb = campaign_cost(src[a], common), campaign_cost(src[b], common)
+        if not common or ka["core_s"] <= 0:
+            continue
+        n_common += len(common)
+        ours, theirs = ours + ka["core_s"], theirs + kb["core_s"]
+        ours_ps, theirs_ps = ours_ps + ka["particle_steps"], theirs_ps + kb["particle_steps"]
+        md += [f"- {len(common)} cases of `{a}` and `{b}` ("
+               + ", ".join(f"{p / 1e6:g} MPa" for p in sorted({k[1] for k in common}))
+               + f"; R0/dL {', '.join(str(r) for r in sorted({k[2] for k in common}))}; the "
+               "no-wall references included): the paper's settings took "
+               f"{kb['core_s'] / ka['core_s']:.2f} x our default's core time "
+               f"({kb['core_s'] / 3600:.4f} against {ka['core_s'] / 3600:.4f} core-hours; "
+               f"{kb['particle_steps'] / max(ka['particle_steps'], 1):.2f} x the "
+               "particle-steps; statuses with the paper's settings: "
+               + ", ".join(f"{n} {st}" for st, n in sorted(kb["statuses"].items())) + ")."]
+    if n_common:
+        md = ["Both methods on the same cases, run here:", "", *md, "",
+              f"**Together, {n_common} cases: the paper's settings took {theirs / ours:.2f} x "
+              f"our default's core time** ({theirs / 3600:.4f} against {ours / 3600:.4f} "
+              f"core-hours; {theirs_ps / max(ours_ps, 1):.2f} x the particle-steps). Where "
+              "the paper's settings do not collapse (5 MPa) their runs stop at the bound "
+              "`time.max_time_factor` t_RP, so their cost there is what it takes to find out."]
+    # the paper's settings on our whole matrix, estimated from their measured throughput
+    paper_recs = [r for n in PAPER_CAMPAIGNS for r in case_costs(src.get(n, []))]
+    rate = (sum(r["particle_steps"] for r in paper_recs)
+            / max(sum(r["core_s"] for r in paper_recs), 1e-300))
+    dflt = [r for n in DEFAULT_CAMPAIGNS for r in case_costs(src.get(n, []))]
+    our_core = sum(r["core_s"] for r in dflt)
+    if paper_recs and dflt and our_core > 0 and rate > 0:
+        est = sum(r["particles"] * math.ceil(r["final_time"] / PAPER_DT) for r in dflt) / rate
+        md += ["", f"Estimate for the whole matrix of the paper's figures "
+               f"({', '.join(n for n in DEFAULT_CAMPAIGNS if src.get(n))}, {len(dflt)} cases, "
+               f"{our_core / 3600:.3f} core-hours with our default): the paper's settings "
+               f"would need at least **{est / 3600:.2f} core-hours, {est / our_core:.1f} x**. "
+               "The estimate runs each case's particles for the same simulated time at the "
+               f"paper's dt = {PAPER_DT:g} s, at the paper's settings' throughput measured in "
+               f"these campaigns ({rate:.3g} particle-steps per core-second). It is a lower "
+               "bound: that method collapses later than ours (at 5 MPa not at all), and its "
+               "throughput falls at R0/dL = 133 (benchmarks/results/lammps.md)."]
+    return md
 
 
 # ----------------------------------------------------------------------------- the report
@@ -830,22 +892,7 @@ def build_report(root: Path, docs: Path, charts: bool = True,
            f"(campaigns {', '.join(n for n in PAPER_CAMPAIGNS if n in costs)}): "
            f"{sum(k['core_s'] for k in papr) / 3600:.3f} core-hours (a smaller matrix: see the "
            "campaign files)."]
-    a, b = COST_PAIR
-    if src[a] and src[b]:
-        common = ({r["key"][1:] for r in case_costs(src[a])}
-                  & {r["key"][1:] for r in case_costs(src[b])})
-        ka, kb = campaign_cost(src[a], common), campaign_cost(src[b], common)
-        if ka["core_s"] > 0 and common:
-            md += ["", f"Same cases, both methods run here ({len(common)} cases of "
-                   f"`{a}` and `{b}`: "
-                   + ", ".join(f"{p / 1e6:g} MPa" for p in sorted({k[1] for k in common}))
-                   + f", R0/dL {', '.join(str(r) for r in sorted({k[2] for k in common}))}, "
-                   "the no-wall reference included): the paper's settings cost "
-                   f"{kb['core_s'] / ka['core_s']:.2f} x our default's core time "
-                   f"({kb['core_s'] / 3600:.4f} against {ka['core_s'] / 3600:.4f} core-hours;"
-                   f" {kb['particle_steps'] / max(ka['particle_steps'], 1):.2f} x the "
-                   "particle-steps)."]
-    md += [""]
+    md += cost_comparison(src) + [""]
 
     # --- beyond the paper: what other studies of this repository measured
     md += ["## Beyond the paper", "",

@@ -38,6 +38,8 @@ from sphmpi.scene.geometry import SceneGeometry
 from sphmpi.scene.particles import LIQUID
 
 PROBE_DIAMETER = 0.01e-3  # m, paper section 3.2
+#: a void-grid point with fluid fraction phi below this is cavity
+VOID_PHI = 0.5
 
 
 @dataclass(frozen=True)
@@ -87,14 +89,23 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
 
 
 @njit(cache=True)
-def interpolate_at_points(gx, gy, x, y, m, rho, kind, n_owned, cell_start, cell_index, x0, y0,
-                          size, ncx, ncy, kernel_code, h, support, rho0, b,
+def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0,
+                          y0, size, ncx, ncy, kernel_code, h, support, rho0, b, phi_cap,
                           phi, wsum_liquid, pw_liquid):
     """Per sample point: phi = sum (m/rho) W over all particles, and over the
     liquid only the Shepard sums wsum = sum (m/rho) W and pw = sum (m/rho) P W.
 
-    Particles with index >= n_owned are skipped. Adds into the output arrays.
-    The cell grid must have side >= support (the Verlet grid does).
+    Only particles j with image_of[j] >= 0 count (this rank's owned particles and
+    their mirror images, see ``SlabDomain.image_of``), with the density of
+    rho[image_of[j]]: the sums are this rank's share, and their sum over ranks is
+    the whole interpolant, with no density exchange to the ghosts. Adds into the
+    output arrays. The cell grid must have side >= support (the Verlet grid does).
+
+    A point stops adding once its phi reaches ``phi_cap[g]`` (np.inf: never): every
+    term is >= 0, so a share at the cap means a total at or above it, and a total
+    below it is summed in full, bit for bit. The void test phi < 0.5 needs no more,
+    and skips about half the work in the liquid; wsum and pw of such a point are
+    then partial (meaningless).
     """
     s2 = support * support
     for g in range(len(gx)):
@@ -105,23 +116,32 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, n_owned, cell_start, cell_
         a_phi = 0.0
         a_w = 0.0
         a_pw = 0.0
+        cap = phi_cap[g]
         for ny in range(max(cy - 1, 0), min(cy + 2, ncy)):
+            if a_phi >= cap:
+                break
             for nx in range(max(cx - 1, 0), min(cx + 2, ncx)):
+                if a_phi >= cap:
+                    break
                 c = ny * ncx + nx
                 for s in range(cell_start[c], cell_start[c + 1]):
                     j = cell_index[s]
-                    if j >= n_owned:
+                    src = image_of[j]
+                    if src < 0:
                         continue
                     dx = px - x[j]
                     dy = py - y[j]
                     r2 = dx * dx + dy * dy
                     if r2 >= s2:
                         continue
-                    vw = m[j] / rho[j] * kernel_w(kernel_code, math.sqrt(r2), h)
+                    rho_j = rho[src]
+                    vw = m[j] / rho_j * kernel_w(kernel_code, math.sqrt(r2), h)
                     a_phi += vw
                     if kind[j] == LIQUID:
                         a_w += vw
-                        a_pw += vw * tait_pressure(rho[j], rho0, b)
+                        a_pw += vw * tait_pressure(rho_j, rho0, b)
+                    if a_phi >= cap:
+                        break
         phi[g] += a_phi
         wsum_liquid[g] += a_w
         pw_liquid[g] += a_pw

@@ -2,16 +2,21 @@
 
 The domain is cut along ``parallel.axis`` into one slab per rank; rank r owns
 the particles with cuts[r] <= coordinate < cuts[r+1] (cuts[0] = -inf,
-cuts[-1] = +inf). Cuts are quantiles of the particle coordinate, so each rank
-holds the same number of particles (fluid plus boundary).
+cuts[-1] = +inf). Cuts are weighted quantiles of the particle coordinate, so
+each rank gets the same work: at the start the same number of particles, later
+the same number of listed pairs plus PARTICLE_WORK_IN_PAIRS per particle
+(the liquid near the cavity, the wall and the slab faces have different pair
+counts, so equal particle counts are not equal work).
 
 At every neighbour-list rebuild (all ranks together):
 
-1. migration: each owned particle goes to the rank whose slab holds it
-   (``Alltoallv`` of numpy buffers; any distance, so re-balancing is the same
-   operation with new cuts);
-2. re-balancing: if max(n_local)/mean - 1 exceeds ``rebalance_threshold``,
-   new cuts from the quantiles of all coordinates, then migration again;
+1. re-balancing: if the work of the busiest rank, by the pair counts of the
+   list about to be replaced, exceeds the mean by more than
+   ``rebalance_threshold``, new cuts from the weighted quantiles of all
+   coordinates;
+2. migration: each owned particle that left its rank's slab goes to the rank
+   whose slab holds it (``Alltoallv`` of numpy buffers; any distance, so
+   re-balancing is the same operation with new cuts);
 3. halo: each rank sends to its left and right neighbour its owned particles
    within ``halo_width`` = support + skin of the shared face. With the Verlet
    skin this is enough until the next rebuild: two particles that come within
@@ -76,17 +81,36 @@ def pack_rows(index: np.ndarray, out: np.ndarray, a0, a1, a2, a3, a4) -> None:
         out[k, 4] = a4[i]
 
 
-def balanced_cuts(coord: np.ndarray, size: int) -> np.ndarray:
-    """Cuts (size+1,) putting the same number of ``coord`` values in each slab."""
+def balanced_cuts(coord: np.ndarray, work: np.ndarray, size: int) -> np.ndarray:
+    """Cuts (size+1,) putting the same total ``work`` (one value >= 0 per ``coord``)
+    in each slab: cut r lies half-way between the last particle whose cumulative
+    work is <= r/size of the total and the next one (with unit work, the same
+    number of particles in each slab)."""
     cuts = np.empty(size + 1)
     cuts[0], cuts[-1] = -np.inf, np.inf
-    if size > 1:
-        srt = np.sort(coord)
-        n = len(srt)
+    n = len(coord)
+    if size > 1 and n > 1:
+        order = np.argsort(coord, kind="stable")
+        srt = coord[order]
+        cum = np.cumsum(work[order])
         for r in range(1, size):
-            k = (r * n) // size
+            k = int(np.searchsorted(cum, r * cum[-1] / size, side="right"))
+            k = min(max(k, 1), n - 1)
             cuts[r] = 0.5 * (srt[k - 1] + srt[k])
     return cuts
+
+
+#: work of one particle (EOS, integration, halo) in units of one listed pair, for the
+#: load balance: ~40 flop and ~430 B per particle against ~46 flop per pair
+#: (benchmarks/floor.py); a rough figure is enough, the balance is re-checked
+#: at every rebuild
+PARTICLE_WORK_IN_PAIRS = 2.0
+
+
+def particle_work(pair_start: np.ndarray, n_local: int, per_particle: float) -> np.ndarray:
+    """Work (n_local,) of each owned particle in units of one pair: the length of
+    its row of the half list (pair_start, shape (n_total+1,)) plus ``per_particle``."""
+    return np.diff(pair_start[: n_local + 1]).astype(np.float64) + per_particle
 
 
 class SlabDomain:
@@ -120,6 +144,11 @@ class SlabDomain:
         self._recv_slices: list[slice] = []
         self.mirrors = mirrors
         self._mirror_lists: list[tuple[np.ndarray, int, bool]] = []
+        #: for every particle held (owned | ghosts | mirrors), the owned particle it
+        #: is or mirrors, -1 for a neighbour ghost (or its mirror): a sum over the
+        #: particles with image_of >= 0 on every rank counts each particle of the
+        #: (mirror-completed) scene exactly once. Set by build_halo.
+        self.image_of = np.empty(0, dtype=np.int64)
 
     # -- reductions -----------------------------------------------------------
     def _reduce(self, values: np.ndarray | float, op: MPI.Op) -> np.ndarray | float:
@@ -149,7 +178,8 @@ class SlabDomain:
 
     def scatter_initial(self, ps: ParticleSet) -> None:
         """Keep this rank's slab of a particle set that every rank built whole."""
-        self.cuts = balanced_cuts(self._coord(ps)[: ps.n_local], self.size)
+        self.cuts = balanced_cuts(self._coord(ps)[: ps.n_local], np.ones(ps.n_local),
+                                  self.size)
         self._check_slab_widths()
         mine = self._owner(self._coord(ps)[: ps.n_local]) == self.rank
         idx = np.nonzero(mine)[0]
@@ -160,6 +190,13 @@ class SlabDomain:
     def owns(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Boolean mask of the points (x, y) [m] inside this rank's slab."""
         return self._owner(x if self.axis == "x" else y) == self.rank
+
+    def near(self, x: np.ndarray, y: np.ndarray, width: float) -> np.ndarray:
+        """Boolean mask of the points (x, y) [m] within ``width`` [m] of this rank's slab
+        (those an owned particle, or its mirror image, can reach with a kernel of
+        support ``width``)."""
+        c = x if self.axis == "x" else y
+        return (c >= self.cuts[self.rank] - width) & (c < self.cuts[self.rank + 1] + width)
 
     def _owner(self, coord: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.cuts, coord, side="right") - 1
@@ -172,7 +209,10 @@ class SlabDomain:
                 f"halo ({self.halo_width:.3e} m): use fewer ranks or a higher resolution")
 
     def migrate(self, ps: ParticleSet) -> None:
-        """Send every owned particle to the rank whose slab holds it (drops ghosts)."""
+        """Send every owned particle that left this rank's slab to the rank whose slab
+        holds it (drops ghosts). Only the leavers travel, as in LAMMPS's
+        ``Comm::exchange``: the particles that stay keep their order, the arrivals
+        are appended in rank order, so storage order stays deterministic."""
         nl = ps.n_local
         if self.size == 1:
             if ps.n_total != nl:
@@ -181,42 +221,54 @@ class SlabDomain:
             return
         t0 = MPI.Wtime()
         dest = self._owner(self._coord(ps)[:nl])
-        order = np.argsort(dest, kind="stable")
-        counts = np.bincount(dest, minlength=self.size).astype(np.int64)
+        stays = dest == self.rank
+        leave = np.nonzero(~stays)[0]
+        order = leave[np.argsort(dest[leave], kind="stable")]
+        counts = np.bincount(dest[leave], minlength=self.size).astype(np.int64)
         recv_counts = np.empty(self.size, dtype=np.int64)
         self.comm.Alltoall(counts, recv_counts)
-        n_new = int(recv_counts.sum())
-        fsend = np.empty((nl, len(MIGRATE_FLOATS)))
+        n_in = int(recv_counts.sum())
+        fsend = np.empty((len(order), len(MIGRATE_FLOATS)))
         for k, f in enumerate(MIGRATE_FLOATS):
-            fsend[:, k] = getattr(ps, f)[:nl][order]
-        isend = np.empty((nl, len(INT_FIELDS)), dtype=np.int64)
+            fsend[:, k] = getattr(ps, f)[order]
+        isend = np.empty((len(order), len(INT_FIELDS)), dtype=np.int64)
         for k, f in enumerate(INT_FIELDS):
-            isend[:, k] = getattr(ps, f)[:nl][order]
-        frecv = np.empty((n_new, len(MIGRATE_FLOATS)))
-        irecv = np.empty((n_new, len(INT_FIELDS)), dtype=np.int64)
+            isend[:, k] = getattr(ps, f)[order]
+        frecv = np.empty((n_in, len(MIGRATE_FLOATS)))
+        irecv = np.empty((n_in, len(INT_FIELDS)), dtype=np.int64)
         for send, recv, width in ((fsend, frecv, len(MIGRATE_FLOATS)),
                                   (isend, irecv, len(INT_FIELDS))):
             sc, rc = counts * width, recv_counts * width
             sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
             rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
             self.comm.Alltoallv([send, (sc, sd)], [recv, (rc, rd)])
-        # received blocks arrive in rank order, so storage order stays deterministic
-        ps.set_arrays({f: frecv[:, k] for k, f in enumerate(MIGRATE_FLOATS)},
-                      {f: irecv[:, k] for k, f in enumerate(INT_FIELDS)}, n_new)
+        # a view when nobody left (the common case between rebalances): no copy
+        keep = slice(0, nl) if len(leave) == 0 else np.nonzero(stays)[0]
+        floats = {f: np.concatenate([getattr(ps, f)[keep], frecv[:, k]])
+                  for k, f in enumerate(MIGRATE_FLOATS)}
+        ints = {f: np.concatenate([getattr(ps, f)[keep].astype(np.int64), irecv[:, k]])
+                for k, f in enumerate(INT_FIELDS)}
+        ps.set_arrays(floats, ints, nl - len(leave) + n_in)
         self.comm_seconds += MPI.Wtime() - t0
 
-    def rebalance_if_needed(self, ps: ParticleSet) -> bool:
-        """New cuts and a second migration if the imbalance passes the threshold."""
+    def rebalance_if_needed(self, ps: ParticleSet, work: np.ndarray | None = None) -> bool:
+        """New cuts if the work of the busiest rank exceeds the mean by more than
+        the threshold; the next :meth:`migrate` moves the particles.
+
+        ``work`` (n_local,) is each owned particle's work in units of one pair
+        (see :func:`particle_work`); None counts particles.
+        """
         if self.size == 1:
             return False
-        counts = self.comm.allgather(ps.n_local)
-        mean = sum(counts) / self.size
-        if max(counts) / mean - 1.0 <= self.rebalance_threshold:
+        nl = ps.n_local
+        w = np.ones(nl) if work is None else np.ascontiguousarray(work[:nl], dtype=np.float64)
+        totals = self.comm.allgather(float(w.sum()))
+        mean = sum(totals) / self.size
+        if mean <= 0 or max(totals) / mean - 1.0 <= self.rebalance_threshold:
             return False
-        coords = np.concatenate(self.comm.allgather(self._coord(ps)[: ps.n_local]))
-        self.cuts = balanced_cuts(coords, self.size)
+        coords = np.concatenate(self.comm.allgather(self._coord(ps)[:nl]))
+        self.cuts = balanced_cuts(coords, np.concatenate(self.comm.allgather(w)), self.size)
         self._check_slab_widths()
-        self.migrate(ps)
         self.n_rebalances += 1
         return True
 
@@ -228,6 +280,11 @@ class SlabDomain:
         self._mirror_lists = []
         for axis in self.mirrors:
             self._add_mirrors(ps, axis)
+        image_of = np.full(ps.n_total, -1, dtype=np.int64)
+        image_of[: ps.n_local] = np.arange(ps.n_local)
+        for src, start, _ in self._mirror_lists:  # a y-mirror of an x-mirror resolves too
+            image_of[start:start + len(src)] = image_of[src]
+        self.image_of = image_of
         self.comm_seconds += MPI.Wtime() - t0
 
     def _append_ghosts(self, ps: ParticleSet, floats: dict[str, np.ndarray],

@@ -1,0 +1,111 @@
+"""Load balance by work, the image map of owned particles and the capped void test.
+
+- ``balanced_cuts`` splits the total work, not the particle count (unit work:
+  the same cuts as equal counts);
+- ``SlabDomain.image_of`` maps every mirror ghost to the owned particle it
+  images, so probe sums over owned particles and their images need no density
+  exchange;
+- ``interpolate_at_points`` with a phi cap classifies void points exactly as
+  the full sum does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sphmpi.config import load_config
+from sphmpi.diagnostics.probes import VOID_PHI, interpolate_at_points
+from sphmpi.parallel.slabs import balanced_cuts, particle_work
+from sphmpi.solver import Simulation
+
+
+def test_unit_work_cuts_split_the_particle_count() -> None:
+    rng = np.random.default_rng(1)
+    coord = rng.uniform(-1.0, 3.0, 1001)
+    for size in (2, 3, 4):
+        cuts = balanced_cuts(coord, np.ones(len(coord)), size)
+        counts = np.histogram(coord, bins=cuts)[0]
+        assert counts.sum() == len(coord)
+        assert counts.max() - counts.min() <= 1, counts
+
+
+def test_weighted_cuts_split_the_work() -> None:
+    # particles at x < 1 carry 5 times the work of those beyond: equal counts would
+    # put 5/6 of the work on rank 0
+    coord = np.linspace(0.0, 2.0, 2000, endpoint=False)
+    work = np.where(coord < 1.0, 5.0, 1.0)
+    cuts = balanced_cuts(coord, work, 2)
+    left = work[coord < cuts[1]].sum()
+    assert left == pytest.approx(0.5 * work.sum(), rel=2e-3)
+    assert cuts[1] == pytest.approx(0.6, abs=2e-3)  # 5 * 0.6 = 3 = (5 + 1) / 2
+
+
+def test_particle_work_is_row_length_plus_per_particle() -> None:
+    pair_start = np.array([0, 3, 3, 7, 9, 12])  # 4 owned rows, then a ghost row
+    assert np.array_equal(particle_work(pair_start, 4, 2.0), [5.0, 2.0, 6.0, 4.0])
+
+
+@pytest.fixture(scope="module")
+def quarter() -> Simulation:
+    """A free collapse on the quarter domain (mirrors at x = 0 and y = 0), 40 steps in."""
+    cfg = load_config(overrides=["scene.resolution=10", "scene.standoff=none",
+                                 "scene.symmetry=quarter", "output.dir=unused"])
+    sim = Simulation(cfg)
+    for _ in range(40):
+        sim.advance()
+    return sim
+
+
+def test_image_of_maps_every_mirror_to_its_owned_particle(quarter: Simulation) -> None:
+    ps, dom = quarter.ps, quarter.domain
+    nl, n = ps.n_local, ps.n_total
+    img = dom.image_of
+    assert len(img) == n
+    assert np.array_equal(img[:nl], np.arange(nl))
+    mirrors = np.arange(nl, n)
+    assert len(mirrors) > 0 and np.all(img[mirrors] >= 0)  # one rank: every ghost a mirror
+    assert np.all(img[mirrors] < nl)
+    src = img[mirrors]
+    # an image has the owned particle's |x|, |y| and mass (x-, y- or both reflected)
+    np.testing.assert_array_equal(np.abs(ps.x[mirrors]), np.abs(ps.x[src]))
+    np.testing.assert_array_equal(np.abs(ps.y[mirrors]), np.abs(ps.y[src]))
+    np.testing.assert_array_equal(ps.m[mirrors], ps.m[src])
+    assert np.any(ps.x[mirrors] < 0) and np.any(ps.y[mirrors] < 0)  # both planes
+
+
+def _interp(sim: Simulation, cap: float) -> np.ndarray:
+    ps, geo, grid, g = sim.ps, sim.geo, sim.nlist.grid, sim.grids
+    k = len(g.void_x)
+    out = np.zeros((3, k))
+    interpolate_at_points(g.void_x, g.void_y, ps.x, ps.y, ps.m, ps.rho, ps.kind,
+                          sim.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
+                          grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
+                          geo.support, sim.cfg.sph.rho0, sim.b, np.full(k, cap),
+                          out[0], out[1], out[2])
+    return out[0]
+
+
+def test_capped_void_test_is_exact(quarter: Simulation) -> None:
+    full = _interp(quarter, np.inf)
+    capped = _interp(quarter, VOID_PHI)
+    void = full < VOID_PHI
+    assert 0 < void.sum() < len(full)  # both kinds of point present
+    np.testing.assert_array_equal(capped < VOID_PHI, void)
+    np.testing.assert_array_equal(capped[void], full[void])  # summed in full, bit for bit
+    assert np.all(capped[~void] <= full[~void])
+    assert np.any(capped[~void] < full[~void])  # the cap did stop early somewhere
+
+
+def test_void_points_see_the_mirror_images(quarter: Simulation) -> None:
+    # near the symmetry planes phi comes partly from the images: without them the
+    # liquid next to the planes would look like cavity
+    ps = quarter.ps
+    img = quarter.domain.image_of.copy()
+    full = _interp(quarter, np.inf)
+    try:
+        quarter.domain.image_of[ps.n_local:] = -1
+        owned_only = _interp(quarter, np.inf)
+    finally:
+        quarter.domain.image_of[:] = img
+    assert np.sum(owned_only < VOID_PHI) > np.sum(full < VOID_PHI)
