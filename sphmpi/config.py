@@ -271,7 +271,8 @@ OPTIONS: dict[str, dict[str, Option]] = {
     "parallel": {
         "axis": Option("", 'must be "x" or "y"', lambda v: v in ("x", "y")),
         "rebalance_threshold": Option(
-            "1", "must be in (0, 10] (0.1 = re-balance when a rank holds 10% above the mean)",
+            "1", "must be in (0, 10] (0.1 = re-balance when a rank's work, listed pairs + 2 per "
+            "particle, is 10% above the mean)",
             lambda v: _pos(v) and v <= 10),
     },
 }
