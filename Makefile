@@ -63,11 +63,12 @@ campaign-resolution campaign-standoff campaign-highres: campaign-%: $(STAMP)
 # The paper's figures (docs/results.md, docs/figures/): run the campaigns behind them, one
 # case at a time (complete cases are skipped; exit code 1 = some case did not collapse, which
 # the report shows, so it does not stop the target), then draw and check everything.
-# The R0/dL = 133 Fig 6 campaign (highres) comes last and is long (~15-30 min per case on
-# this 2-core machine): it checkpoints every 300 s, so stopping make (SIGTERM, Ctrl-C) and
+# The R0/dL = 133 Fig 6 campaigns (highres, then paper_fig6_highres_paper with the paper's
+# settings) come last and are long (~5-30 min per case on this 2-core machine): they
+# checkpoint every 300 s, so stopping make (SIGTERM, Ctrl-C) and
 # running it again resumes the case in flight; PAPER_CAMPAIGNS="..." picks a subset.
 PAPER_CAMPAIGNS ?= resolution standoff paper_fig5_outlines paper_fig4_standoff_r20 \
-	paper_fig2_resolution_paper paper_fig4_standoff_paper highres
+	paper_fig2_resolution_paper paper_fig4_standoff_paper highres paper_fig6_highres_paper
 paper: $(STAMP)
 	@for c in $(PAPER_CAMPAIGNS); do \
 		$(BIN)/sphmpi campaign run campaigns/$$c.toml --jobs 1 --out $(OUT)/campaigns/$$c; \

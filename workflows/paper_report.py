@@ -90,6 +90,9 @@ FIGURES: tuple[Figure, ...] = (
                    "(campaigns/paper_fig5_outlines.toml)"),
     Figure("fig6_wall_pressure", "wall-pressure", "highres",
            caption="Fig 6, default method, R0/dL = 133, 50 MPa (campaigns/highres.toml)"),
+    Figure("fig6_wall_pressure_paper", "wall-pressure", "paper_fig6_highres_paper",
+           caption="Fig 6, the paper's settings, R0/dL = 133, 50 MPa "
+                   "(campaigns/paper_fig6_highres_paper.toml)"),
     Figure("fig6_wall_pressure_r40", "wall-pressure", "standoff", ("--p-inf", "5e7"),
            caption="Fig 6 stand-in: default method at R0/dL = 40, 50 MPa (the standoff "
                    "campaign)"),
@@ -107,14 +110,17 @@ CAMPAIGN_FILES: dict[str, str] = {
     "paper_fig4_standoff_r20": "campaigns/paper_fig4_standoff_r20.toml",
     "paper_fig2_resolution_paper": "campaigns/paper_fig2_resolution_paper.toml",
     "paper_fig4_standoff_paper": "campaigns/paper_fig4_standoff_paper.toml",
+    "paper_fig6_highres_paper": "campaigns/paper_fig6_highres_paper.toml",
 }
 #: the campaigns of the paper's figures with the default method / with the paper's settings
 DEFAULT_CAMPAIGNS = ("resolution", "standoff", "paper_fig5_outlines", "highres")
-PAPER_CAMPAIGNS = ("paper_fig2_resolution_paper", "paper_fig4_standoff_paper")
+PAPER_CAMPAIGNS = ("paper_fig2_resolution_paper", "paper_fig4_standoff_paper",
+                   "paper_fig6_highres_paper")
 #: pairs (default method, paper's settings) of campaigns run here on overlapping matrices:
 #: their common cases compare the two methods' cost directly
 COST_PAIRS = (("resolution", "paper_fig2_resolution_paper"),
-              ("paper_fig4_standoff_r20", "paper_fig4_standoff_paper"))
+              ("paper_fig4_standoff_r20", "paper_fig4_standoff_paper"),
+              ("highres", "paper_fig6_highres_paper"))
 #: the paper's fixed time step [s] (preset "paper"), for the cost estimate of the matrix
 #: the paper's settings were not run on here
 PAPER_DT = 1e-10
@@ -725,8 +731,8 @@ def differences(verdicts: Sequence[Verdict], src: dict[str, list[Source]]) -> li
     g0 = [v for v in bad if v.figure == "Fig 6" and "1200 MPa" in v.statement]
     if g0:
         vals = []
-        for name in ("highres", "standoff", "paper_fig4_standoff_paper",
-                     "paper_fig4_standoff_r20"):
+        for name in ("highres", "paper_fig6_highres_paper", "standoff",
+                     "paper_fig4_standoff_paper", "paper_fig4_standoff_r20"):
             for s in src.get(name, []):
                 c = s.cube
                 if not (any(math.isclose(5e7, float(p)) for p in c["p_inf"].values)
@@ -851,7 +857,7 @@ def build_report(root: Path, docs: Path, charts: bool = True,
 
     # --- Fig 6
     md += ["## Fig 6: wall pressure histories", "", f"**Paper:** {PAPER_TEXT['Fig 6']}", ""]
-    md += fig_block(("fig6_wall_pressure", "fig6_wall_pressure_r40",
+    md += fig_block(("fig6_wall_pressure", "fig6_wall_pressure_paper", "fig6_wall_pressure_r40",
                      "fig6_wall_pressure_paper_r20"))
     md += ["Peaks: local maxima of the probe history (sampled every `output.every` steps, on "
            "the cube's t/t_inf axis) with a prominence of at least 0.25 of the history's range"
@@ -866,7 +872,7 @@ def build_report(root: Path, docs: Path, charts: bool = True,
                 "campaign runs in the background).*")
                + " The Fig 6 statements are checked below on the stand-in cubes at lower "
                "resolution, marked indicative.", ""]
-    for name in ("highres", "standoff", "paper_fig4_standoff_paper"):
+    for name in ("highres", "paper_fig6_highres_paper", "standoff", "paper_fig4_standoff_paper"):
         for s in src[name]:
             if s.cube.attrs.get("n_cases_done", 1):
                 md += [f"Cube `{s.label}`, 50 MPa:", "", fig6_table(s), ""]
