@@ -380,7 +380,22 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
                   + ", ".join(f"{v:.2f}" for v in t.process) + " |", "",
                   f"**Time to solution LAMMPS / sphmpi = {pt / po:.2f}** (whole processes). "
                   f"sphmpi's run: t_c = {float(s['collapse_time']) * 1e6:.4f} us, peak wall "
-                  f"pressure {float(s['peak_wall_pressure']) / 1e6:.1f} MPa."]
+                  f"pressure {float(s['peak_wall_pressure']) / 1e6:.1f} MPa.",
+                  f" {s['n_neighbour_builds']} neighbour-list builds in {s['n_steps']} steps."]
+        timing = s.get("timing")
+        if timing:
+            loop = float(s["wall_seconds"])
+            rows = sorted(timing.items(), key=lambda kv: -kv[1]["max"])
+            lines += ["", "Where sphmpi's loop time goes (the last repeat, summary.json "
+                      "`timing`, seconds per rank; a rank that waits for the other does so "
+                      "in the phase holding the next collective):", "",
+                      "| phase | min s | max s | share of the loop (max) |", "|---|---|---|---|"]
+            lines += [f"| {k} | {v['min']:.2f} | {v['max']:.2f} | {100 * v['max'] / loop:.0f}% |"
+                      for k, v in rows]
+            rates = timing["rates"]["max"]
+            lines += ["", f"The pair forces alone (`rates`, {rates:.2f} s) bound the ratio: with "
+                      "every other phase and the start-up free, LAMMPS / sphmpi would be "
+                      f"{pt / rates:.1f}."]
     text = "\n".join(lines) + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")

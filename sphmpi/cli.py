@@ -175,7 +175,22 @@ def _report(summary: dict, log: Any) -> int:
         log.warning(summary["message"])
     else:
         log.error(f"{st}: {summary['message']}")
+    if summary.get("timing") and summary["wall_seconds"] > 0:
+        log.info(timing_line(summary["timing"], summary["wall_seconds"]))
     return STATUS_EXIT.get(st, EXIT_ERROR)
+
+
+def timing_line(timing: dict[str, dict[str, float]], wall_seconds: float) -> str:
+    """One log line of summary.json's "timing": each phase's largest time over the
+    ranks and its share of the loop, biggest first; the smallest when it differs
+    by more than 10% (a rank that waited)."""
+    parts = []
+    for name, t in sorted(timing.items(), key=lambda kv: -kv[1]["max"]):
+        if t["max"] < 5e-3 * wall_seconds:
+            continue
+        spread = f" (min {t['min']:.2f})" if t["min"] < 0.9 * t["max"] else ""
+        parts.append(f"{name} {t['max']:.2f} s{spread} {100 * t['max'] / wall_seconds:.0f}%")
+    return f"time per phase, max over ranks: {', '.join(parts)}"
 
 
 def cmd_run(args: argparse.Namespace, log: Any) -> int:

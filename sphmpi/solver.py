@@ -127,6 +127,17 @@ class RunState:
     instability: dict | None = None
 
 
+#: phases of the time loop, timed on every rank for summary.json "timing" (as LAMMPS's
+#: "MPI task timing breakdown"): integrate (kick, drift, mirror reflection), neighbour
+#: (displacement check and, when due, migration, re-balancing, sort, halo and list
+#: build), ghosts (the per-step halo refresh), rates (EOS, wall, pair forces), boundary
+#: (far-field ring), time_step (CFL step), probe (wall probe, every step), diagnostics
+#: (the recorded series), output (snapshots, checkpoints). A rank that waits for a
+#: slower one does so in the first collective after the imbalance: compare min and max.
+PHASES = ("integrate", "neighbour", "ghosts", "rates", "boundary", "time_step", "probe",
+          "diagnostics", "output")
+
+
 class Simulation:
     """One cavity-collapse run of ``cfg`` on the ranks of ``comm``.
 
@@ -160,6 +171,8 @@ class Simulation:
         # reported quantities are those of the full scene
         self.symmetry_factor = 2 ** len(cfg.mirror_planes)
         self.state = RunState()
+        #: seconds per phase (PHASES) of this process's time loop, this rank
+        self.phase_seconds = dict.fromkeys(PHASES, 0.0)
         self.t_rp = rayleigh_collapse_time(cfg.scene.cavity_radius, cfg.scene.p_inf,
                                            cfg.sph.rho0, self.geo.liquid_radius)
         # Fault injection for the tests of error propagation across ranks:
@@ -339,13 +352,18 @@ class Simulation:
                                  "the far-field shell)", np.where(finite, outside, -np.inf))
 
     def _maybe_rebuild(self) -> None:
-        ps = self.ps
+        ps, ph, clock = self.ps, self.phase_seconds, wallclock.perf_counter
+        t0 = clock()
         d2 = self.domain.max(max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_local))
         if 4.0 * d2 > self.geo.skin**2:
             self.nlist = self._rebuild()
             self.state.n_rebuilds += 1
+            ph["neighbour"] += clock() - t0
         else:
+            t1 = clock()
             self.domain.exchange_ghosts(ps)
+            ph["neighbour"] += t1 - t0
+            ph["ghosts"] += clock() - t1
 
     def _update_farfield(self) -> None:
         if self.cfg.scene.boundary != "pressure":
@@ -362,9 +380,10 @@ class Simulation:
 
     def advance(self) -> None:
         """One time step of size state.dt."""
-        ps, st = self.ps, self.state
+        ps, st, ph, clock = self.ps, self.state, self.phase_seconds, wallclock.perf_counter
         dt = st.dt
         dynamic_wall = self.cfg.sph.wall == "dynamic"
+        t0 = clock()
         kick_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind,
                    ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall)
         for plane in self.cfg.mirror_planes:
@@ -372,14 +391,23 @@ class Simulation:
                 reflect_at_plane(ps.x, ps.vx, ps.vxe, ps.n_local)
             else:
                 reflect_at_plane(ps.y, ps.vy, ps.vye, ps.n_local)
+        ph["integrate"] += clock() - t0
         self._maybe_rebuild()
+        t0 = clock()
         self._evaluate_rates()
+        t1 = clock()
         final_kick(ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind, ps.n_local, dt,
                    dynamic_wall)
+        t2 = clock()
         self._update_farfield()
         st.step += 1
         st.time += dt
+        t3 = clock()
         st.dt = self._next_dt()
+        ph["rates"] += t1 - t0
+        ph["integrate"] += t2 - t1
+        ph["boundary"] += t3 - t2
+        ph["time_step"] += clock() - t3
 
     # -- diagnostics ------------------------------------------------------------
     def diagnostics(self) -> dict[str, float]:
@@ -441,6 +469,7 @@ class Simulation:
     def track_peak(self) -> None:
         """Update the peak wall probe pressure; called every step, since the
         pressure pulses of the collapse last only a few steps."""
+        t0 = wallclock.perf_counter()
         _, wsum, pw = self._interpolate(self.grids.probe_x, self.grids.probe_y,
                                         self._probe_cap)
         p = mean_probe_pressure(wsum, pw)
@@ -450,13 +479,16 @@ class Simulation:
         p_inf = self.cfg.scene.p_inf
         if p - p_inf >= self.cfg.time.decay_fraction * (st.peak_wall_pressure - p_inf):
             st.last_loud_time = st.time
+        self.phase_seconds["probe"] += wallclock.perf_counter() - t0
 
     def record(self) -> dict[str, float]:
+        t0 = wallclock.perf_counter()
         d = self.diagnostics()
         st = self.state
         for k in SERIES:
             st.series[k].append(d[k])
         st.collapse_time = collapse_time(st.series["time"], st.series["void_area"])
+        self.phase_seconds["diagnostics"] += wallclock.perf_counter() - t0
         self._check_stability(d)
         return d
 
@@ -563,7 +595,9 @@ class Simulation:
                 if every_steps and st.step % every_steps == 0:
                     self._write_checkpoint()
                 if snapshot and out.snapshot_every and st.step % out.snapshot_every == 0:
+                    t0 = wallclock.perf_counter()
                     snapshot(self)
+                    self.phase_seconds["output"] += wallclock.perf_counter() - t0
                 now = wallclock.perf_counter()
                 if progress and now - t_last >= out.progress_seconds:
                     progress(st, self.end_time(), now - t_start)
@@ -598,10 +632,22 @@ class Simulation:
                            (self.domain.rank == 0 and stop_file.exists()))
 
     def _write_checkpoint(self) -> None:
+        t0 = wallclock.perf_counter()
         ck = self.checkpoint()
         if ck is not None:
             write_checkpoint(Path(self.cfg.output.dir), ck)
         self.domain.comm.Barrier()
+        self.phase_seconds["output"] += wallclock.perf_counter() - t0
+
+    def timing(self, wall_seconds: float) -> dict[str, dict[str, float]]:
+        """Seconds per phase (PHASES, and "other": the loop's remainder) over the
+        ranks, as {phase: {"min", "mean", "max"}} (collective)."""
+        dom = self.domain
+        own = np.array([*(self.phase_seconds[k] for k in PHASES),
+                        wall_seconds - sum(self.phase_seconds.values())])
+        lo, hi, total = dom.min(own.copy()), dom.max(own.copy()), dom.sum(own.copy())
+        return {k: {"min": float(lo[i]), "mean": float(total[i]) / dom.size,
+                    "max": float(hi[i])} for i, k in enumerate((*PHASES, "other"))}
 
     def summary(self, wall_seconds: float, steps_run: int) -> dict:
         st = self.state
@@ -623,6 +669,7 @@ class Simulation:
             "ranks": self.domain.size,
             "n_rebalances": self.domain.n_rebalances,
             "comm_seconds": self.domain.max(self.domain.comm_seconds),
+            "timing": self.timing(wall_seconds),
             "status": st.status,
             "message": st.message,
             "version": __version__,

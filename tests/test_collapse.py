@@ -347,3 +347,21 @@ def test_cli_validate(tmp_path: Path) -> None:
     assert abs(err) < TC_TOL  # measured +0.83%
     assert 0 < val["radius_rms_error"] < RMS_TOL  # measured 0.013
     assert "relative error" in proc.stderr
+
+
+def test_timing_breakdown_accounts_for_the_loop(sym4: Run, wall4: Run) -> None:
+    from sphmpi.solver import PHASES
+
+    for run in (sym4, wall4):
+        t = run.summary["timing"]
+        assert set(t) == {*PHASES, "other"}
+        for v in t.values():
+            assert v["min"] <= v["mean"] <= v["max"]
+        # the phases and the remainder add up to the loop's wall time, on one rank exactly
+        total = sum(v["mean"] for v in t.values())
+        assert total == pytest.approx(run.summary["wall_seconds"], rel=1e-9)
+        for phase in ("integrate", "neighbour", "rates", "probe", "diagnostics"):
+            assert t[phase]["max"] > 0, phase
+        assert t["rates"]["max"] > t["integrate"]["max"]  # the pair loop is the step's work
+    assert sym4.summary["timing"]["output"]["max"] == 0.0   # no snapshots, no checkpoints
+    assert wall4.summary["timing"]["output"]["max"] > 0.0   # a snapshot callback every step
