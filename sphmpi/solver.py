@@ -122,6 +122,8 @@ class RunState:
     #: last time [s] the wall probe pressure's excess over P_inf was at least
     #: time.decay_fraction of the peak's (the automatic end waits for quiet after it)
     last_loud_time: float = math.nan
+    #: loop wall time [s] of the earlier processes of a resumed run (checkpointed)
+    earlier_wall_seconds: float = 0.0
     status: str = "running"
     message: str = ""
     instability: dict | None = None
@@ -217,6 +219,7 @@ class Simulation:
                  "peak_wall_pressure": st.peak_wall_pressure,
                  "peak_wall_pressure_time": st.peak_wall_pressure_time,
                  "last_loud_time": st.last_loud_time,
+                 "earlier_wall_seconds": st.earlier_wall_seconds + self._loop_seconds(),
                  "n_rebuilds": st.n_rebuilds, "n_rebalances": dom.n_rebalances,
                  "n_particles": self.n_particles, "n_liquid": self.n_liquid,
                  "version": __version__}
@@ -244,6 +247,7 @@ class Simulation:
         st.peak_wall_pressure = float(s["peak_wall_pressure"])
         st.peak_wall_pressure_time = float(s["peak_wall_pressure_time"])
         st.last_loud_time = float(s.get("last_loud_time", math.nan))
+        st.earlier_wall_seconds = float(s.get("earlier_wall_seconds", 0.0))
         st.n_rebuilds = int(s["n_rebuilds"])
         dom.n_rebalances = int(s["n_rebalances"])
         st.series = {k: [float(v) for v in ck.series[k]] for k in SERIES}
@@ -561,7 +565,7 @@ class Simulation:
         """
         out = self.cfg.output
         st = self.state
-        t_start = wallclock.perf_counter()
+        t_start = self._loop_started = wallclock.perf_counter()
         t_last = t_start
         if not st.series["time"]:  # a fresh run (a resumed one has its records)
             self.record()
@@ -639,6 +643,11 @@ class Simulation:
         self.domain.comm.Barrier()
         self.phase_seconds["output"] += wallclock.perf_counter() - t0
 
+    def _loop_seconds(self) -> float:
+        """Wall time [s] of this process's run() loop so far (0 before it starts)."""
+        started = getattr(self, "_loop_started", None)
+        return 0.0 if started is None else wallclock.perf_counter() - started
+
     def timing(self, wall_seconds: float) -> dict[str, dict[str, float]]:
         """Seconds per phase (PHASES, and "other": the loop's remainder) over the
         ranks, as {phase: {"min", "mean", "max"}} (collective)."""
@@ -664,6 +673,8 @@ class Simulation:
             "n_steps": st.step,
             "n_neighbour_builds": st.n_rebuilds,
             "wall_seconds": wall_seconds,
+            # a resumed run's cost: every process's loop (wall_seconds is this one's)
+            "total_wall_seconds": st.earlier_wall_seconds + wall_seconds,
             "particle_steps_per_second": (self.n_particles * steps_run / wall_seconds
                                           if wall_seconds > 0 else math.nan),
             "ranks": self.domain.size,

@@ -83,6 +83,9 @@ def test_sigterm_writes_checkpoint_and_resumes_on_other_rank_count(tmp_path, ref
     (s, ts), (s_ref, ts_ref) = results(out), results(reference[2])
     for key in RESULTS:
         assert s[key] == pytest.approx(s_ref[key], rel=1e-8), key
+    # the cost of both processes: the loop before the interruption counts too
+    assert s["total_wall_seconds"] > s["wall_seconds"] > 0
+    assert s_ref["total_wall_seconds"] == s_ref["wall_seconds"]
     assert len(ts["time"]) == len(ts_ref["time"])
     for name in ts_ref.data_vars:
         x, y = ts_ref[name].values, ts[name].values

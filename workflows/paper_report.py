@@ -435,7 +435,8 @@ def case_costs(sources: Sequence[Source]) -> list[dict[str, Any]]:
             except (OSError, ValueError):
                 summ = None
             if summ is not None:
-                w = float(summ.get("wall_seconds") or 0.0)
+                # a resumed case: every process's loop (older summaries: the last one's)
+                w = float(summ.get("total_wall_seconds") or summ.get("wall_seconds") or 0.0)
                 rec.update(wall_s=w, core_s=w * float(summ.get("ranks") or 1),
                            particle_steps=float(summ.get("n_particles") or 0)
                            * float(summ.get("n_steps") or 0),
@@ -887,7 +888,9 @@ def build_report(root: Path, docs: Path, charts: bool = True,
     costs = {name: campaign_cost(src[name]) for name in CAMPAIGN_FILES if src[name]}
     md += ["## Cost of each campaign", "",
            "Sum over the cases (no-wall references included) of the wall time of each run "
-           "(summary.json `wall_seconds`, also for runs that did not collapse); core-hours = "
+           "(summary.json `total_wall_seconds`, or `wall_seconds` where a summary predates it:"
+           " for a case resumed from a checkpoint that is only its last process; also for runs"
+           " that did not collapse); core-hours = "
            "wall time x MPI ranks / 3600. One machine, 2 cores, shared with other work while "
            "these ran, so the wall times are upper bounds.", "", cost_table(costs), ""]
     dflt = [costs[n] for n in DEFAULT_CAMPAIGNS if n in costs]
