@@ -68,7 +68,8 @@ campaign-resolution campaign-standoff campaign-highres: campaign-%: $(STAMP)
 # checkpoint every 300 s, so stopping make (SIGTERM, Ctrl-C) and
 # running it again resumes the case in flight; PAPER_CAMPAIGNS="..." picks a subset.
 PAPER_CAMPAIGNS ?= resolution standoff paper_fig5_outlines paper_fig4_standoff_r20 \
-	paper_fig2_resolution_paper paper_fig4_standoff_paper highres paper_fig6_highres_paper
+	paper_fig2_resolution_paper paper_fig4_standoff_paper paper_fig4_standoff_paper_r40 \
+	highres paper_fig6_highres_paper
 paper: $(STAMP)
 	@for c in $(PAPER_CAMPAIGNS); do \
 		$(BIN)/sphmpi campaign run campaigns/$$c.toml --jobs 1 --out $(OUT)/campaigns/$$c; \

@@ -85,6 +85,9 @@ FIGURES: tuple[Figure, ...] = (
     Figure("fig4_standoff_paper", "standoff", "paper_fig4_standoff_paper",
            caption="Fig 4, the paper's settings, R0/dL = 20 "
                    "(campaigns/paper_fig4_standoff_paper.toml)"),
+    Figure("fig4_standoff_paper_r40", "standoff", "paper_fig4_standoff_paper_r40",
+           caption="Fig 4, the paper's settings, R0/dL = 40 "
+                   "(campaigns/paper_fig4_standoff_paper_r40.toml)"),
     Figure("fig5_outlines", "outlines", "paper_fig5_outlines",
            caption="Fig 5, default method, R0/dL = 40, 5 MPa "
                    "(campaigns/paper_fig5_outlines.toml)"),
@@ -110,16 +113,18 @@ CAMPAIGN_FILES: dict[str, str] = {
     "paper_fig4_standoff_r20": "campaigns/paper_fig4_standoff_r20.toml",
     "paper_fig2_resolution_paper": "campaigns/paper_fig2_resolution_paper.toml",
     "paper_fig4_standoff_paper": "campaigns/paper_fig4_standoff_paper.toml",
+    "paper_fig4_standoff_paper_r40": "campaigns/paper_fig4_standoff_paper_r40.toml",
     "paper_fig6_highres_paper": "campaigns/paper_fig6_highres_paper.toml",
 }
 #: the campaigns of the paper's figures with the default method / with the paper's settings
 DEFAULT_CAMPAIGNS = ("resolution", "standoff", "paper_fig5_outlines", "highres")
 PAPER_CAMPAIGNS = ("paper_fig2_resolution_paper", "paper_fig4_standoff_paper",
-                   "paper_fig6_highres_paper")
+                   "paper_fig4_standoff_paper_r40", "paper_fig6_highres_paper")
 #: pairs (default method, paper's settings) of campaigns run here on overlapping matrices:
 #: their common cases compare the two methods' cost directly
 COST_PAIRS = (("resolution", "paper_fig2_resolution_paper"),
               ("paper_fig4_standoff_r20", "paper_fig4_standoff_paper"),
+              ("standoff", "paper_fig4_standoff_paper_r40"),
               ("highres", "paper_fig6_highres_paper"))
 #: the paper's fixed time step [s] (preset "paper"), for the cost estimate of the matrix
 #: the paper's settings were not run on here
@@ -733,7 +738,8 @@ def differences(verdicts: Sequence[Verdict], src: dict[str, list[Source]]) -> li
     if g0:
         vals = []
         for name in ("highres", "paper_fig6_highres_paper", "standoff",
-                     "paper_fig4_standoff_paper", "paper_fig4_standoff_r20"):
+                     "paper_fig4_standoff_paper_r40", "paper_fig4_standoff_paper",
+                     "paper_fig4_standoff_r20"):
             for s in src.get(name, []):
                 c = s.cube
                 if not (any(math.isclose(5e7, float(p)) for p in c["p_inf"].values)
@@ -809,10 +815,12 @@ def build_report(root: Path, docs: Path, charts: bool = True,
 
     # --- Fig 4
     md += ["## Fig 4: stand-off and wall pressure", "", f"**Paper:** {PAPER_TEXT['Fig 4']}", ""]
-    md += fig_block(("fig4_standoff", "fig4_standoff_r20", "fig4_standoff_paper"))
-    fig4 = [s for name in ("standoff", "paper_fig4_standoff_r20", "paper_fig4_standoff_paper")
-            for s in src[name]]
-    for name in ("standoff", "paper_fig4_standoff_r20", "paper_fig4_standoff_paper"):
+    fig4_campaigns = ("standoff", "paper_fig4_standoff_paper_r40", "paper_fig4_standoff_r20",
+                      "paper_fig4_standoff_paper")
+    md += fig_block(("fig4_standoff", "fig4_standoff_paper_r40", "fig4_standoff_r20",
+                     "fig4_standoff_paper"))
+    fig4 = [s for name in fig4_campaigns for s in src[name]]
+    for name in fig4_campaigns:
         if not src[name]:
             md += [missing(name), ""]
     if fig4:
@@ -873,7 +881,8 @@ def build_report(root: Path, docs: Path, charts: bool = True,
                 "campaign runs in the background).*")
                + " The Fig 6 statements are checked below on the stand-in cubes at lower "
                "resolution, marked indicative.", ""]
-    for name in ("highres", "paper_fig6_highres_paper", "standoff", "paper_fig4_standoff_paper"):
+    for name in ("highres", "paper_fig6_highres_paper", "standoff",
+                 "paper_fig4_standoff_paper_r40", "paper_fig4_standoff_paper"):
         for s in src[name]:
             if s.cube.attrs.get("n_cases_done", 1):
                 md += [f"Cube `{s.label}`, 50 MPa:", "", fig6_table(s), ""]
