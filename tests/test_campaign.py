@@ -533,6 +533,22 @@ def test_failing_case_others_complete_exit_1(tmp_path: Path) -> None:
                         "g1.2_p50MPa_r10": "done"}
     case = next(c for c in load_campaign(f).cases if c.name == "g0.6_p50MPa_r10")
     assert check_case(case, out / "cases" / case.dirname).status == "no_collapse"
+    assert check_case(case, out / "cases" / case.dirname).settled
+
+    # the verdict is settled: a second run repeats nothing and still says exit 1 ...
+    def runs() -> dict[str, int]:
+        st = json.loads((out / "state.json").read_text())
+        return {e["name"]: e["runs"] for e in st["cases"].values()}
+
+    assert runs() == {"nowall_p50MPa_r10": 1, "g0.6_p50MPa_r10": 1, "g1.2_p50MPa_r10": 1}
+    r = campaign("run", f, "--out", out)
+    assert r.returncode == 1, r.stderr
+    assert "1 settled" in r.stderr
+    assert runs()["g0.6_p50MPa_r10"] == 1
+    # ... and --retry runs it again (the same verdict), leaving the complete ones
+    r = campaign("run", f, "--out", out, "--retry")
+    assert r.returncode == 1, r.stderr
+    assert runs() == {"nowall_p50MPa_r10": 1, "g0.6_p50MPa_r10": 2, "g1.2_p50MPa_r10": 1}
 
 
 def signal_runner_when(f: Path, out: Path, pattern: str, sig: int, timeout: float

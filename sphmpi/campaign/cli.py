@@ -62,7 +62,8 @@ def _add_subcommands(parser: argparse.ArgumentParser,
     run = sub.add_parser("run", help="run the cases of a campaign file and aggregate them",
                          description="Run every incomplete case of CAMPAIGN (each as its own "
                                      "mpiexec -n N sphmpi run), then write DIR/cube.nc. "
-                                     "Re-running resumes: complete cases are skipped.")
+                                     "Re-running resumes: complete cases are skipped, and so are "
+                                     "settled ones (unstable or no collapse) unless --retry.")
     run.add_argument("campaign", help="campaign TOML file (see campaigns/*.toml)")
     run.add_argument("--ranks", type=int, default=None,
                      help="MPI ranks per case (overrides campaign.ranks)")
@@ -74,6 +75,10 @@ def _add_subcommands(parser: argparse.ArgumentParser,
                           "mpiexec next to this Python, i.e. the venv's)")
     run.add_argument("--progress-seconds", type=float, default=60.0,
                      help="a progress line at least this often while cases run [s]")
+    run.add_argument("--retry", action="store_true",
+                     help="also re-run the cases whose run ended unstable or without a "
+                          "collapse (by default they are settled: the same settings give the "
+                          "same verdict)")
     run.add_argument("--dry-run", action="store_true",
                      help="list the cases, their directories and status; run nothing")
     agg = sub.add_parser("aggregate", help="write DIR/cube.nc from the case directories",
@@ -122,7 +127,8 @@ def _cmd_run(args: argparse.Namespace, log: logging.Logger) -> int:
     if args.dry_run:
         print_dry_run(campaign, out)
         return EXIT_OK
-    return run_campaign(campaign, out, args.jobs, log, mpiexec, args.progress_seconds)
+    return run_campaign(campaign, out, args.jobs, log, mpiexec, args.progress_seconds,
+                        retry=args.retry)
 
 
 def print_dry_run(campaign: Campaign, out: Path) -> None:
@@ -147,7 +153,8 @@ def print_dry_run(campaign: Campaign, out: Path) -> None:
 
 
 def run_campaign(campaign: Campaign, out: Path, jobs: int, log: logging.Logger,
-                 mpiexec: list[str] | None = None, progress_seconds: float = 60.0) -> int:
+                 mpiexec: list[str] | None = None, progress_seconds: float = 60.0,
+                 retry: bool = False) -> int:
     """Run the incomplete cases of ``campaign`` in ``out`` and write ``out/cube.nc``.
 
     What ``sphmpi campaign run`` does after validating its arguments; the
@@ -167,6 +174,8 @@ def run_campaign(campaign: Campaign, out: Path, jobs: int, log: logging.Logger,
         The MPI launcher (default :func:`default_mpiexec`).
     progress_seconds : float
         A progress line at least this often [s].
+    retry : bool
+        Re-run the settled cases too (unstable, no_collapse); by default they stay.
 
     Returns
     -------
@@ -183,7 +192,7 @@ def run_campaign(campaign: Campaign, out: Path, jobs: int, log: logging.Logger,
 
     with CampaignLock(out):
         runner = CampaignRunner(campaign, out, jobs, log, mpiexec=mpiexec,
-                                progress_seconds=progress_seconds)
+                                progress_seconds=progress_seconds, retry=retry)
         rc = runner.run()
         try:
             path, cube = aggregate(out, campaign=campaign)

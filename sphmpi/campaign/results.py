@@ -15,6 +15,11 @@ Anything else gets a status saying why: ``missing`` (never run), ``failed``
 (the run ended without a summary: crash, bad exit code), ``incomplete``
 (killed in flight, unreadable files), ``stale`` (results of other settings),
 or the solver's own status (``unstable``, ``no_collapse``, ...).
+
+A case whose run finished with ``unstable`` or ``no_collapse`` is **settled**:
+those are verdicts on the method (the same settings give them again), not
+failures of the run, so the runner does not re-run it unless asked
+(``sphmpi campaign run --retry``).
 """
 
 from __future__ import annotations
@@ -28,11 +33,13 @@ from sphmpi.io import read_summary
 
 from .spec import Case
 
-__all__ = ["GOOD", "CaseCheck", "RUNNER_FILE", "check_case", "instability_reason",
+__all__ = ["GOOD", "SETTLED", "CaseCheck", "RUNNER_FILE", "check_case", "instability_reason",
            "last_error_line"]
 
 #: the one status of a complete, valid case
 GOOD = "done"
+#: the solver's verdicts on a method: finished runs that the runner does not repeat
+SETTLED = ("unstable", "no_collapse")
 #: written by the campaign runner into the case directory after the run
 RUNNER_FILE = "runner.json"
 
@@ -59,6 +66,12 @@ class CaseCheck:
     def ok(self) -> bool:
         """True iff the case is complete and valid."""
         return self.status == GOOD
+
+    @property
+    def settled(self) -> bool:
+        """True iff the case is complete, or its run finished with a verdict on the method
+        (SETTLED, with a valid summary and time series): re-running would repeat it."""
+        return self.ok or (self.status in SETTLED and self.summary is not None)
 
 
 def last_error_line(log_path: Path, limit: int = 300) -> str:

@@ -238,8 +238,11 @@ class CampaignRunner:
     """
 
     def __init__(self, campaign: Campaign, out: Path, jobs: int, log: logging.Logger,
-                 mpiexec: list[str] | None = None, progress_seconds: float = 60.0) -> None:
+                 mpiexec: list[str] | None = None, progress_seconds: float = 60.0,
+                 retry: bool = False) -> None:
         self.campaign = campaign
+        #: re-run the settled cases too (unstable, no_collapse: see results.SETTLED)
+        self.retry = retry
         self.out = Path(out).resolve()  # the cases run with cwd = out: absolute paths
         self.jobs = jobs
         self.log = log
@@ -428,19 +431,24 @@ class CampaignRunner:
         atomic_write_text(self.out / CAMPAIGN_FILE, camp.text)
         checks = self.check_all()
         self._init_state(checks)
-        todo = [c for c in camp.cases if not checks[c.dirname].ok]
+        todo = [c for c in camp.cases
+                if not (checks[c.dirname].ok or (checks[c.dirname].settled and not self.retry))]
         n_total, n_skip = len(camp.cases), len(camp.cases) - len(todo)
+        n_settled = 0 if self.retry else sum(
+            checks[c.dirname].settled and not checks[c.dirname].ok for c in camp.cases)
         cores = os.cpu_count() or 1
         variants = f"{len(camp.variants)} variants x " if len(camp.variants) > 1 else ""
         self.log.info(f"campaign {camp.name}: {n_total} cases ({variants}{len(camp.p_infs)} "
                       f"p_inf x {len(camp.resolutions)} resolution x ({len(camp.standoffs)} "
-                      f"stand-offs + no-wall reference)), {n_skip} already complete, "
+                      f"stand-offs + no-wall reference)), {n_skip - n_settled} already "
+                      "complete, " + (f"{n_settled} settled (unstable or no collapse: "
+                                      "--retry re-runs them), " if n_settled else "") +
                       f"{len(todo)} to run, {self.jobs} at a time on {camp.ranks} rank(s) each; in {self.out}")
         if self.jobs * camp.ranks > cores:
             self.log.warning(f"{self.jobs} jobs x {camp.ranks} ranks = "
                              f"{self.jobs * camp.ranks} processes on {cores} cores")
-        if not todo:
-            return EXIT_OK
+        if not todo:  # 1 if some settled case did not collapse or was unstable
+            return EXIT_OK if all(ch.ok for ch in checks.values()) else EXIT_FAILED
         done = failed = 0
         cost_done = seconds_done = 0.0
         cost_left = sum(_cost(c) for c in todo)
