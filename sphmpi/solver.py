@@ -40,6 +40,7 @@ from sphmpi.diagnostics.probes import (VOID_PHI, ProbeGrids, interpolate_at_poin
                                        mean_probe_pressure)
 from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time
 from sphmpi.io.checkpoint import Checkpoint, write_checkpoint
+from sphmpi.io.provenance import git_commit
 from sphmpi.io.timeseries import config_to_toml
 from sphmpi.log import ensure_mpi, process_age
 from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, final_kick, kick_drift,
@@ -684,6 +685,7 @@ class Simulation:
             "status": st.status,
             "message": st.message,
             "version": __version__,
+            "git_commit": git_commit(),
             "final_time": st.time,
             "first_step_done_after": self.first_step_done_after,
             **({"instability": st.instability} if st.instability else {}),

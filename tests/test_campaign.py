@@ -428,6 +428,11 @@ def test_smoke_cube_is_complete_and_finite(smoke_run: tuple[Path, float]) -> Non
             assert key in cube.attrs, key
         assert cube.attrs["campaign_toml"] == SMOKE.read_text()
         assert cube.attrs["n_cases_done"] == cube.attrs["n_cases"] == 3
+        # the runs' commit, from each case's summary.json (this checkout's)
+        from sphmpi.io.provenance import git_commit
+        assert cube.attrs["run_git_commits"] == git_commit()
+        summary = json.loads(next((out / "cases").glob("g*/summary.json")).read_text())
+        assert summary["git_commit"] == git_commit()
     state = json.loads((out / "state.json").read_text())
     assert {e["status"] for e in state["cases"].values()} == {"done"}
     assert not any((out / "cases" / ".tmp").iterdir())

@@ -622,7 +622,12 @@ def cost_comparison(src: dict[str, list[Source]]) -> list[str]:
               f"our default's core time** ({theirs / 3600:.4f} against {ours / 3600:.4f} "
               f"core-hours; {theirs_ps / max(ours_ps, 1):.2f} x the particle-steps). Where "
               "the paper's settings do not collapse (5 MPa) their runs stop at the bound "
-              "`time.max_time_factor` t_RP, so their cost there is what it takes to find out."]
+              "`time.max_time_factor` t_RP, so their cost there is what it takes to find out. "
+              "Core time is wall time on a shared 2-core machine and carries the load of the "
+              "moment each campaign ran; the particle-steps do not. Per particle-step the "
+              "paper's settings are the cheaper (Lucy cut at 1.3 dL lists ~4 pairs per "
+              "particle, Wendland C2 ~11: benchmarks/results/floor.md), so our default buys "
+              "its accuracy with fewer, dearer steps."]
     # the paper's settings on our whole matrix, estimated from their measured throughput
     paper_recs = [r for n in PAPER_CAMPAIGNS for r in case_costs(src.get(n, []))]
     rate = (sum(r["particle_steps"] for r in paper_recs)
@@ -782,7 +787,8 @@ def build_report(root: Path, docs: Path, charts: bool = True,
            "computed by the script from the campaign cubes named beside it (under "
            f"`{root}`); nothing is typed by hand. The criteria that turn the paper's words "
            "into a yes/no are stated in each row. `cube.nc @ abc1234567` names the sphmpi commit "
-           "that wrote the cube. Stand-offs are gamma = d/R0; t_inf is the no-wall collapse "
+           "that wrote (aggregated) the cube; the commits of the runs inside it are in the "
+           "provenance table at the end. Stand-offs are gamma = d/R0; t_inf is the no-wall collapse "
            "time of the same P_inf and resolution; p_c = c0 sqrt(rho0 P_inf).",
            ""]
 
@@ -902,6 +908,14 @@ def build_report(root: Path, docs: Path, charts: bool = True,
            " that did not collapse); core-hours = "
            "wall time x MPI ranks / 3600. One machine, 2 cores, shared with other work while "
            "these ran, so the wall times are upper bounds.", "", cost_table(costs), ""]
+    md += ["Provenance: the commit that aggregated each cube and the commits of the sphmpi "
+           "runs of its cases (summary.json `git_commit`; `unknown` for runs made before "
+           "summaries recorded it):", "",
+           _md_table(("campaign", "cube aggregated @", "runs @"),
+                     [(n, str(x.cube.attrs.get("git_commit", "?"))[:10],
+                       " ".join(c[:10] for c in str(x.cube.attrs.get("run_git_commits",
+                                                                     "unknown")).split()))
+                      for n in CAMPAIGN_FILES for x in src[n][:1]]), ""]
     dflt = [costs[n] for n in DEFAULT_CAMPAIGNS if n in costs]
     papr = [costs[n] for n in PAPER_CAMPAIGNS if n in costs]
     md += [f"Total, the paper's figures with our default method (campaigns "

@@ -64,6 +64,7 @@ import xarray as xr
 
 from sphmpi import __version__
 from sphmpi.io import atomic_path
+from sphmpi.io.provenance import git_commit
 
 from .results import CaseCheck, check_case, instability_reason
 from .spec import Campaign, Case, CampaignError, parse_campaign
@@ -151,41 +152,6 @@ def characteristic_pressure(p_inf: float | np.ndarray, rho0: float,
     return float(pc) if pc.ndim == 0 else pc
 
 
-def git_commit() -> str:
-    """The commit of the sphmpi source tree, read from ``.git`` (no git process).
-
-    Returns
-    -------
-    str
-        40 hex digits, or ``"unknown"`` (not a git checkout, e.g. a wheel).
-    """
-    root = Path(__file__).resolve().parents[2]
-    git = root / ".git"
-    try:
-        if git.is_file():  # worktree or submodule: "gitdir: <path>"
-            target = git.read_text().strip().removeprefix("gitdir:").strip()
-            git = (root / target).resolve()
-        head = (git / "HEAD").read_text().strip()
-        if not head.startswith("ref:"):
-            return head
-        ref = head.removeprefix("ref:").strip()
-        bases = [git]
-        if (git / "commondir").is_file():  # a worktree: refs live in the common dir
-            bases.append((git / (git / "commondir").read_text().strip()).resolve())
-        for base in bases:
-            loose = base / ref
-            if loose.is_file():
-                return loose.read_text().strip()
-            packed = base / "packed-refs"
-            if packed.is_file():
-                for line in packed.read_text().splitlines():
-                    if line.endswith(" " + ref):
-                        return line.split()[0]
-    except OSError:
-        pass
-    return "unknown"
-
-
 def _num(summary: dict[str, Any] | None, key: str) -> float:
     if summary is None:
         return math.nan
@@ -247,9 +213,12 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
         return (names.index(case.variant), i, campaign.p_infs.index(case.p_inf),
                 campaign.resolutions.index(case.resolution))
 
+    run_commits: set[str] = set()
     for case in campaign.cases:
         case_dir = directory / "cases" / case.dirname
         check: CaseCheck = check_case(case, case_dir)
+        if check.summary is not None:  # summaries before this key: "unknown"
+            run_commits.add(str(check.summary.get("git_commit", "unknown")))
         v, i, j, k = index(case)
         p_c[v, j] = characteristic_pressure(case.p_inf, case.config.sph.rho0,
                                             case.config.sph.c0)
@@ -361,6 +330,8 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
         "references": REFERENCES,
         "sphmpi_version": __version__,
         "git_commit": git_commit(),
+        # the cube's aggregation commit above; the cases' runs may predate it
+        "run_git_commits": " ".join(sorted(run_commits)) or "none",
         "python_version": sys.version.split()[0],
         "campaign_name": campaign.name,
         "campaign_description": campaign.description,
