@@ -263,7 +263,7 @@ class Simulation:
             dom.exchange_ghosts(ps)
         else:
             coords = np.concatenate(dom.comm.allgather(ps.x if dom.axis == "x" else ps.y))
-            dom.cuts = balanced_cuts(coords, np.ones(len(coords)), dom.size)
+            dom.cuts = balanced_cuts(coords, dom.size)
             self.nlist = self._rebuild()
 
     # -- phases -----------------------------------------------------------------
@@ -458,17 +458,17 @@ class Simulation:
         # at the points within one support of its slab; one sum over ranks completes
         # them (no density exchange to the ghosts, one collective per call)
         near = np.nonzero(dom.near(pts_x, pts_y, geo.support))[0]
-        part = np.zeros((3, len(near)))
+        share = np.zeros((3, len(near)))
         interpolate_at_points(pts_x[near], pts_y[near], ps.x, ps.y, ps.m, ps.rho, ps.kind,
                               dom.image_of, grid.cell_start, grid.cell_index, grid.x0, grid.y0,
                               grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                               geo.support, self.cfg.sph.rho0, self.b, phi_cap[near],
-                              part[0], part[1], part[2])
-        if dom.size == 1 and len(near) == len(pts_x):
-            return part[0], part[1], part[2]
-        out = np.zeros((3, len(pts_x)))
-        out[:, near] = part
-        phi, wsum, pw = dom.sum(out)
+                              share[0], share[1], share[2])
+        if len(near) < len(pts_x):  # onto all the points, for the sum over ranks
+            whole = np.zeros((3, len(pts_x)))
+            whole[:, near] = share
+            share = whole
+        phi, wsum, pw = dom.sum(share)
         return phi, wsum, pw
 
     def track_peak(self) -> None:
@@ -655,7 +655,7 @@ class Simulation:
         dom = self.domain
         own = np.array([*(self.phase_seconds[k] for k in PHASES),
                         wall_seconds - sum(self.phase_seconds.values())])
-        lo, hi, total = dom.min(own.copy()), dom.max(own.copy()), dom.sum(own.copy())
+        lo, hi, total = dom.min(own), dom.max(own), dom.sum(own)
         return {k: {"min": float(lo[i]), "mean": float(total[i]) / dom.size,
                     "max": float(hi[i])} for i, k in enumerate((*PHASES, "other"))}
 

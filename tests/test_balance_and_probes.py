@@ -24,7 +24,8 @@ def test_unit_work_cuts_split_the_particle_count() -> None:
     rng = np.random.default_rng(1)
     coord = rng.uniform(-1.0, 3.0, 1001)
     for size in (2, 3, 4):
-        cuts = balanced_cuts(coord, np.ones(len(coord)), size)
+        cuts = balanced_cuts(coord, size)
+        assert np.array_equal(cuts, balanced_cuts(coord, size, np.ones(len(coord))))
         counts = np.histogram(coord, bins=cuts)[0]
         assert counts.sum() == len(coord)
         assert counts.max() - counts.min() <= 1, counts
@@ -35,7 +36,7 @@ def test_weighted_cuts_split_the_work() -> None:
     # put 5/6 of the work on rank 0
     coord = np.linspace(0.0, 2.0, 2000, endpoint=False)
     work = np.where(coord < 1.0, 5.0, 1.0)
-    cuts = balanced_cuts(coord, work, 2)
+    cuts = balanced_cuts(coord, 2, work)
     left = work[coord < cuts[1]].sum()
     assert left == pytest.approx(0.5 * work.sum(), rel=2e-3)
     assert cuts[1] == pytest.approx(0.6, abs=2e-3)  # 5 * 0.6 = 3 = (5 + 1) / 2

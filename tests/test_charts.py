@@ -322,10 +322,10 @@ def test_report_campaign_cost_reads_every_summary(tmp_path: Path) -> None:
         (d / "summary.json").write_text(json.dumps(
             {"wall_seconds": 10.0 * (k + 1), "ranks": 2, "n_particles": 100, "n_steps": 50}))
     src = rep.load_sources(tmp_path, "c")
-    cost = rep.campaign_cost(src)
+    cost = rep.campaign_cost(rep.case_costs(src))
     assert cost["cases"] == 6 and cost["statuses"] == {"no_collapse": 4, "done": 2}
     assert cost["wall_s"] == pytest.approx(10.0 * sum(range(1, 7)))
     assert cost["core_s"] == pytest.approx(2 * cost["wall_s"])
     assert cost["particle_steps"] == pytest.approx(6 * 100 * 50)
-    only = rep.campaign_cost(src, {("none", 5e7, 20)})
+    only = rep.campaign_cost(rep.case_costs(src), {("none", 5e7, 20)})
     assert only["cases"] == 1

@@ -451,14 +451,14 @@ def case_costs(sources: Sequence[Source]) -> list[dict[str, Any]]:
     return out
 
 
-def campaign_cost(sources: Sequence[Source],
+def campaign_cost(records: Sequence[dict[str, Any]],
                   only: set[tuple[Any, ...]] | None = None) -> dict[str, Any]:
-    """Sum of :func:`case_costs` over a campaign's cases (those whose key minus the variant
+    """Sum of a campaign's :func:`case_costs` records (those whose key minus the variant
     is in ``only``, if given): cases, statuses (status -> count), wall_s, core_s,
     particle_steps."""
     out: dict[str, Any] = {"cases": 0, "statuses": {}, "wall_s": 0.0, "core_s": 0.0,
                            "particle_steps": 0.0}
-    for rec in case_costs(sources):
+    for rec in records:
         if only is not None and rec["key"][1:] not in only:
             continue
         out["cases"] += 1
@@ -589,7 +589,7 @@ def cost_table(costs: dict[str, dict[str, Any]]) -> str:
                       "core-hours", "particle-steps"), rows)
 
 
-def cost_comparison(src: dict[str, list[Source]]) -> list[str]:
+def cost_comparison(recs: dict[str, list[dict[str, Any]]]) -> list[str]:
     """Report lines: the two methods' core time on the cases both ran here (per pair of
     COST_PAIRS and together), and an estimate of the paper's settings on the whole
     default-method matrix (DEFAULT_CAMPAIGNS)."""
@@ -597,11 +597,10 @@ def cost_comparison(src: dict[str, list[Source]]) -> list[str]:
     ours = theirs = ours_ps = theirs_ps = 0.0
     n_common = 0
     for a, b in COST_PAIRS:
-        if not (src.get(a) and src.get(b)):
+        if not (recs.get(a) and recs.get(b)):
             continue
-        common = ({r["key"][1:] for r in case_costs(src[a])}
-                  & {r["key"][1:] for r in case_costs(src[b])})
-        ka, kb = campaign_cost(src[a], common), campaign_cost(src[b], common)
+        common = {r["key"][1:] for r in recs[a]} & {r["key"][1:] for r in recs[b]}
+        ka, kb = campaign_cost(recs[a], common), campaign_cost(recs[b], common)
         if not common or ka["core_s"] <= 0:
             continue
         n_common += len(common)
@@ -629,15 +628,15 @@ def cost_comparison(src: dict[str, list[Source]]) -> list[str]:
               "particle, Wendland C2 ~11: benchmarks/results/floor.md), so our default buys "
               "its accuracy with fewer, dearer steps."]
     # the paper's settings on our whole matrix, estimated from their measured throughput
-    paper_recs = [r for n in PAPER_CAMPAIGNS for r in case_costs(src.get(n, []))]
+    paper_recs = [r for n in PAPER_CAMPAIGNS for r in recs.get(n, [])]
     rate = (sum(r["particle_steps"] for r in paper_recs)
             / max(sum(r["core_s"] for r in paper_recs), 1e-300))
-    dflt = [r for n in DEFAULT_CAMPAIGNS for r in case_costs(src.get(n, []))]
+    dflt = [r for n in DEFAULT_CAMPAIGNS for r in recs.get(n, [])]
     our_core = sum(r["core_s"] for r in dflt)
     if paper_recs and dflt and our_core > 0 and rate > 0:
         est = sum(r["particles"] * math.ceil(r["final_time"] / PAPER_DT) for r in dflt) / rate
         md += ["", f"Estimate for the whole matrix of the paper's figures "
-               f"({', '.join(n for n in DEFAULT_CAMPAIGNS if src.get(n))}, {len(dflt)} cases, "
+               f"({', '.join(n for n in DEFAULT_CAMPAIGNS if recs.get(n))}, {len(dflt)} cases, "
                f"{our_core / 3600:.3f} core-hours with our default): the paper's settings "
                f"would need at least **{est / 3600:.2f} core-hours, {est / our_core:.1f} x**. "
                "The estimate runs each case's particles for the same simulated time at the "
@@ -900,7 +899,9 @@ def build_report(root: Path, docs: Path, charts: bool = True,
     md += differences(verdicts, src) + [""]
 
     # --- costs
-    costs = {name: campaign_cost(src[name]) for name in CAMPAIGN_FILES if src[name]}
+    # every case's summary.json, read once
+    recs = {name: case_costs(src[name]) for name in CAMPAIGN_FILES if src[name]}
+    costs = {name: campaign_cost(r) for name, r in recs.items()}
     md += ["## Cost of each campaign", "",
            "Sum over the cases (no-wall references included) of the wall time of each run "
            "(summary.json `total_wall_seconds`, or `wall_seconds` where a summary predates it:"
@@ -924,7 +925,7 @@ def build_report(root: Path, docs: Path, charts: bool = True,
            f"(campaigns {', '.join(n for n in PAPER_CAMPAIGNS if n in costs)}): "
            f"{sum(k['core_s'] for k in papr) / 3600:.3f} core-hours (a smaller matrix: see the "
            "campaign files)."]
-    md += cost_comparison(src) + [""]
+    md += cost_comparison(recs) + [""]
 
     # --- beyond the paper: what other studies of this repository measured
     md += ["## Beyond the paper", "",

@@ -81,18 +81,18 @@ def pack_rows(index: np.ndarray, out: np.ndarray, a0, a1, a2, a3, a4) -> None:
         out[k, 4] = a4[i]
 
 
-def balanced_cuts(coord: np.ndarray, work: np.ndarray, size: int) -> np.ndarray:
-    """Cuts (size+1,) putting the same total ``work`` (one value >= 0 per ``coord``)
-    in each slab: cut r lies half-way between the last particle whose cumulative
-    work is <= r/size of the total and the next one (with unit work, the same
-    number of particles in each slab)."""
+def balanced_cuts(coord: np.ndarray, size: int, work: np.ndarray | None = None) -> np.ndarray:
+    """Cuts (size+1,) putting the same total ``work`` (one value >= 0 per ``coord``;
+    None: unit work, the same number of particles) in each slab: cut r lies half-way
+    between the last particle whose cumulative work is <= r/size of the total and
+    the next one."""
     cuts = np.empty(size + 1)
     cuts[0], cuts[-1] = -np.inf, np.inf
     n = len(coord)
     if size > 1 and n > 1:
         order = np.argsort(coord, kind="stable")
         srt = coord[order]
-        cum = np.cumsum(work[order])
+        cum = np.cumsum(work[order]) if work is not None else np.arange(1.0, n + 1.0)
         for r in range(1, size):
             k = int(np.searchsorted(cum, r * cum[-1] / size, side="right"))
             k = min(max(k, 1), n - 1)
@@ -178,18 +178,13 @@ class SlabDomain:
 
     def scatter_initial(self, ps: ParticleSet) -> None:
         """Keep this rank's slab of a particle set that every rank built whole."""
-        self.cuts = balanced_cuts(self._coord(ps)[: ps.n_local], np.ones(ps.n_local),
-                                  self.size)
+        self.cuts = balanced_cuts(self._coord(ps)[: ps.n_local], self.size)
         self._check_slab_widths()
         mine = self._owner(self._coord(ps)[: ps.n_local]) == self.rank
         idx = np.nonzero(mine)[0]
         floats = {f: getattr(ps, f)[idx] for f in MIGRATE_FLOATS}
         ints = {f: getattr(ps, f)[idx] for f in INT_FIELDS}
         ps.set_arrays(floats, ints, len(idx))
-
-    def owns(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Boolean mask of the points (x, y) [m] inside this rank's slab."""
-        return self._owner(x if self.axis == "x" else y) == self.rank
 
     def near(self, x: np.ndarray, y: np.ndarray, width: float) -> np.ndarray:
         """Boolean mask of the points (x, y) [m] within ``width`` [m] of this rank's slab
@@ -267,7 +262,7 @@ class SlabDomain:
         if mean <= 0 or max(totals) / mean - 1.0 <= self.rebalance_threshold:
             return False
         coords = np.concatenate(self.comm.allgather(self._coord(ps)[:nl]))
-        self.cuts = balanced_cuts(coords, np.concatenate(self.comm.allgather(w)), self.size)
+        self.cuts = balanced_cuts(coords, self.size, np.concatenate(self.comm.allgather(w)))
         self._check_slab_widths()
         self.n_rebalances += 1
         return True
