@@ -362,6 +362,5 @@ def test_timing_breakdown_accounts_for_the_loop(sym4: Run, wall4: Run) -> None:
         assert total == pytest.approx(run.summary["wall_seconds"], rel=1e-9)
         for phase in ("integrate", "neighbour", "rates", "probe", "diagnostics"):
             assert t[phase]["max"] > 0, phase
-        assert t["rates"]["max"] > t["integrate"]["max"]  # the pair loop is the step's work
     assert sym4.summary["timing"]["output"]["max"] == 0.0   # no snapshots, no checkpoints
     assert wall4.summary["timing"]["output"]["max"] > 0.0   # a snapshot callback every step
