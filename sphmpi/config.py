@@ -25,6 +25,7 @@ KERNELS = ("wendland_c2", "cubic_spline", "lucy")
 WALLS = ("dynamic", "fixed_density", "adami")
 BOUNDARIES = ("pressure", "fixed_shell")
 SYMMETRIES = ("none", "half", "quarter", "auto")
+INTEGRATORS = ("symplectic", "predictor")
 
 
 class ConfigError(ValueError):
@@ -97,7 +98,14 @@ class SphConfig:
 
 @dataclass(frozen=True)
 class TimeConfig:
-    """Time stepping: fixed dt in seconds or "cfl"; end time or "auto".
+    """Time stepping: integrator, fixed dt in seconds or "cfl"; end time or "auto".
+
+    ``integrator = "symplectic"`` (default) is leapfrog with the density
+    drifted like the positions, at the midpoint (numerics.integrator): it
+    keeps the liquid's sound waves neutral, so CFL 0.5 is safe;
+    ``"predictor"`` is LAMMPS's ``fix sph`` (density kicked like the
+    velocities, rates at predicted values; the paper's), whose sound waves grow
+    slowly unless the viscosity damps them (CFL 0.25 with alpha = 0.1).
 
     ``t_end = "auto"`` stops once the scene's observables are captured: the
     collapse (t_c) is detected and, with a wall, the wall probe pressure has
@@ -107,8 +115,9 @@ class TimeConfig:
     Rayleigh-Plesset times: status ``no_collapse``.
     """
 
+    integrator: str = "symplectic"
     dt: float | str = "cfl"
-    cfl: float = 0.25
+    cfl: float = 0.5
     t_end: float | str = "auto"
     auto_margin: float = 0.1
     decay_fraction: float = 0.1
@@ -238,11 +247,14 @@ OPTIONS: dict[str, dict[str, Option]] = {
             lambda v: _pos(v) and v <= 1000),
     },
     "time": {
+        "integrator": Option("", 'must be "symplectic" or "predictor"',
+                             lambda v: v in INTEGRATORS,
+                             "predictor is LAMMPS's fix sph, the paper's"),
         "dt": Option("s", 'must be "cfl" or a time step in (0, 1e-6] s',
                      lambda v: v == "cfl" or (_pos(v) and v <= 1e-6),
                      "the paper's step is 1e-10"),
-        "cfl": Option("1", "must be in (0, 2] (above ~0.5 runs may go unstable: see "
-                      "docs/stability.png)", lambda v: _pos(v) and v <= 2),
+        "cfl": Option("1", "must be in (0, 2] (the predictor integrator may go unstable "
+                      "above ~0.25-0.5: see docs/stability.png)", lambda v: _pos(v) and v <= 2),
         "t_end": Option("s", 'must be "auto" or an end time in (0, 1] s',
                         lambda v: v == "auto" or (_pos(v) and v <= 1)),
         "auto_margin": Option("t_c", "must be in [0, 5] collapse times",
@@ -282,7 +294,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {
         "sph": {"kernel": "lucy", "h_over_dl": 1.3, "alpha": 1.0, "wall": "fixed_density",
                 "gradient_correction": "none", "delta": 0.0},
-        "time": {"dt": 1e-10},
+        "time": {"dt": 1e-10, "integrator": "predictor"},
         "scene": {"boundary": "fixed_shell"},
     },
 }

@@ -2,18 +2,26 @@
 
 Keeping the loop in Python (not one big jitted loop) costs a few microseconds
 per step and keeps every phase a small, testable kernel; one big jitted loop
-was measured ~25% slower (register spills). The order of one step:
+was measured ~25% slower (register spills). The order of one step with the
+default ``time.integrator = "symplectic"`` (numerics.integrator):
 
-1. ``kick_drift``   half kick, drift, prediction (numerics.integrator)
+1. ``kick_half_drift``  half kick, half drift to the midpoint
 2. if a particle moved more than skin/2: migrate, re-balance, new halo and
    Verlet list (parallel.slabs); otherwise refresh the ghosts
-3. ``update_eos``   Tait pressure and sound speed of the predicted density;
+3. ``compute_continuity`` the density rate at the midpoint (paper Eq 3);
+   ``density_half_drift``: new density, second half drift
+4. as 2
+5. ``update_eos``   Tait pressure and sound speed of the new density;
    with sph.wall = "adami" the wall pressure extrapolated from the liquid
    (numerics.wall, one more ghost exchange)
-4. ``compute_rates`` continuity + momentum over the half list (paper Eqs 3-4)
-5. ``final_kick``
-6. far-field ring velocity from the fitted sink strength (scene.boundary)
-7. diagnostics every ``output.every`` steps; next dt
+6. ``compute_rates`` momentum over the half list (paper Eqs 3-4)
+7. ``velocity_kick``
+8. far-field ring velocity from the fitted sink strength (scene.boundary)
+9. diagnostics every ``output.every`` steps; next dt
+
+With ``"predictor"`` (LAMMPS's fix sph) steps 1-4 are one ``kick_drift`` and
+a ghost refresh, step 6 computes the continuity rate too and step 7 is
+``final_kick``.
 
 Every rank runs this loop on its slab; the only collective operations are the
 halo exchange and the reductions (rebuild decision, far-field sink strength,
@@ -43,8 +51,9 @@ from sphmpi.io.checkpoint import Checkpoint, write_checkpoint
 from sphmpi.io.provenance import git_commit
 from sphmpi.io.timeseries import config_to_toml
 from sphmpi.log import ensure_mpi, process_age
-from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, final_kick, kick_drift,
-                                        reflect_at_plane)
+from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_drift,
+                                        final_kick, kick_drift, kick_half_drift,
+                                        reflect_at_plane, velocity_kick)
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list,
                                         max_displacement2, sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, update_eos
@@ -277,7 +286,17 @@ class Simulation:
                       self.nlist.pair_start, self.nlist.pair_j, n, geo.kernel_code, geo.h,
                       geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
                       self.grad_scale, sph.delta * geo.h * sph.c0,
-                      ps.kind if self.wall is not None else None)  # adami: free-slip
+                      ps.kind if self.wall is not None else None,  # adami: free-slip
+                      self.cfg.time.integrator == "predictor")
+
+    def _evaluate_continuity(self) -> None:
+        """drho alone, from the ghost-refreshed positions, vxe and rhoe (symplectic);
+        ax, ay keep a^n."""
+        ps, geo, sph = self.ps, self.geo, self.cfg.sph
+        compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
+                      self.nlist.pair_start, self.nlist.pair_j, ps.n_total, geo.kernel_code,
+                      geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
+                      self.grad_scale, sph.delta * geo.h * sph.c0, None, True, False)
 
     def _next_dt(self) -> float:
         t = self.cfg.time
@@ -383,26 +402,49 @@ class Simulation:
         set_farfield_velocity(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local, q,
                               geo.image_y, geo.has_wall)
 
-    def advance(self) -> None:
-        """One time step of size state.dt."""
-        ps, st, ph, clock = self.ps, self.state, self.phase_seconds, wallclock.perf_counter
-        dt = st.dt
-        dynamic_wall = self.cfg.sph.wall == "dynamic"
-        t0 = clock()
-        kick_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind,
-                   ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall)
+    def _reflect(self) -> None:
+        """Mirror back particles that a drift took across a symmetry plane."""
+        ps = self.ps
         for plane in self.cfg.mirror_planes:
             if plane == "x":
                 reflect_at_plane(ps.x, ps.vx, ps.vxe, ps.n_local)
             else:
                 reflect_at_plane(ps.y, ps.vy, ps.vye, ps.n_local)
+
+    def advance(self) -> None:
+        """One time step of size state.dt (numerics.integrator: time.integrator)."""
+        ps, st, ph, clock = self.ps, self.state, self.phase_seconds, wallclock.perf_counter
+        dt = st.dt
+        dynamic_wall = self.cfg.sph.wall == "dynamic"
+        symplectic = self.cfg.time.integrator == "symplectic"
+        t0 = clock()
+        if symplectic:
+            kick_half_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.kind, ps.vxe,
+                            ps.vye, ps.rhoe, ps.n_local, dt)
+            self._reflect()
+            ph["integrate"] += clock() - t0
+            self._maybe_rebuild()
+            t0 = clock()
+            self._evaluate_continuity()
+            t1 = clock()
+            density_half_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho,
+                               ps.kind, ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall)
+            ph["rates"] += t1 - t0
+            t0 = t1
+        else:
+            kick_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind,
+                       ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall)
+        self._reflect()
         ph["integrate"] += clock() - t0
         self._maybe_rebuild()
         t0 = clock()
         self._evaluate_rates()
         t1 = clock()
-        final_kick(ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind, ps.n_local, dt,
-                   dynamic_wall)
+        if symplectic:
+            velocity_kick(ps.vx, ps.vy, ps.ax, ps.ay, ps.kind, ps.n_local, dt)
+        else:
+            final_kick(ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind, ps.n_local, dt,
+                       dynamic_wall)
         t2 = clock()
         self._update_farfield()
         st.step += 1

@@ -213,7 +213,7 @@ def test_patch_applies_to_matching_cases_only() -> None:
                               "time.cfl = 0.2\n")
     camp = parse_campaign(text)
     cfl = {c.name: c.config.time.cfl for c in camp.cases}
-    assert cfl == {"nowall_p50MPa_r10": 0.2, "g0.6_p50MPa_r10": 0.2, "g1.2_p50MPa_r10": 0.25}
+    assert cfl == {"nowall_p50MPa_r10": 0.2, "g0.6_p50MPa_r10": 0.2, "g1.2_p50MPa_r10": 0.5}
 
 
 # ============================================================================ variants

@@ -238,10 +238,14 @@ def test_wall_run_stops_once_the_wall_pressure_has_decayed(wall4: Run) -> None:
     assert s["peak_wall_pressure_time"] < quiet_from
     in_window = time > quiet_from + 2 * np.max(ser["dt"])
     assert in_window.sum() >= 3 and not loud[in_window].any()
-    # it did not run on after the window: the last loud sample (or t_c) opens it
-    last_loud = max(tc, float(time[loud].max()))
-    sample_interval = wall4.cfg.output.every * np.max(ser["dt"])
-    assert quiet_from - last_loud <= sample_interval + np.max(ser["dt"])
+    # it did not run on after the window: the last loud step (or t_c) opens it. The
+    # probe is checked every step, the series sampled every output.every steps, so
+    # the last loud step is at or after the last loud sample (a loud step can fall
+    # between two quiet samples)
+    last_loud_step = wall4.sim.state.last_loud_time
+    assert last_loud_step >= float(time[loud].max())
+    last_loud = max(tc, last_loud_step)
+    assert 0.0 <= quiet_from - last_loud <= np.max(ser["dt"])
 
 
 def test_wall_delays_collapse(wall4: Run, sym4: Run) -> None:

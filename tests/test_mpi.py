@@ -91,7 +91,7 @@ def test_y_slabs_give_the_same_run(tmp_path, one_and_two):
     a = xr.open_dataset(one_and_two[0] / "timeseries.nc")
     b = xr.open_dataset(tmp_path / "y" / "timeseries.nc")
     steps, ia, ib = np.intersect1d(a["step"].values, b["step"].values, return_indices=True)
-    assert len(steps) >= 50
+    assert len(steps) >= 25  # 250 steps
     ka, kb = a["kinetic_energy"].values[ia], b["kinetic_energy"].values[ib]
     assert np.max(np.abs(ka - kb)) / np.max(ka) < 1e-8
 

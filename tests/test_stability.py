@@ -57,10 +57,10 @@ def test_stable_step_is_not_flagged(tmp_path):
 
 
 def test_cfl_2_blows_up_and_is_stopped_cleanly(tmp_path):
-    # CFL 2 is eight times the default step: the pressure waves grow without bound
-    # within the first output interval (10 steps)
+    # with the predictor integrator (LAMMPS's) CFL 2 is eight times its safe step: the
+    # pressure waves grow without bound within the first output interval (10 steps)
     out = tmp_path / "run"
-    r = _run(out, *TINY, "--set", "time.cfl=2.0")
+    r = _run(out, *TINY, "--set", "time.cfl=2.0", "--set", "time.integrator=predictor")
     assert r.returncode == 3, r.stderr
     summary = json.loads((out / "summary.json").read_text())
     inst = summary["instability"]

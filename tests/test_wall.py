@@ -250,7 +250,7 @@ def collapses(tmp_path_factory) -> dict[str, Path]:
     and on 2 ranks, and the dynamic wall on 1 rank."""
     base = tmp_path_factory.mktemp("wall")
     runs = {"adami1": (1, ["--set", "sph.wall=adami", "--set", "output.snapshot_every=50",
-                           "--set", "output.checkpoint_every=400"]),
+                           "--set", "output.checkpoint_every=200"]),
             "adami2": (2, ["--set", "sph.wall=adami"]),
             "dynamic1": (1, ["--set", "sph.wall=dynamic"])}
     for name, (ranks, extra) in runs.items():

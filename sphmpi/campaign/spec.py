@@ -50,7 +50,9 @@ A case's id is the first 10 hex digits of the SHA-256 of its fully resolved
 configuration (every section and key, defaults included, as canonical JSON),
 leaving out ``output.dir``, ``output.progress_seconds`` and
 ``output.checkpoint_every``, which do not change the results (a resumed run
-is bit for bit the run it continues). A case's directory is ``cases/<name>-<id>``, e.g.
+is bit for bit the run it continues), and a key added later while it holds
+the value that reproduces the runs made before it existed
+(``LEGACY_VALUES``: ``time.integrator = "predictor"``). A case's directory is ``cases/<name>-<id>``, e.g.
 ``cases/g1.2_p5MPa_r40-3f9a0c12d4``: the readable name says where the case
 sits in the matrix, the id changes whenever anything that changes its results
 changes (including sphmpi's defaults), so a result computed with other
@@ -73,7 +75,7 @@ from sphmpi.config import PRESETS, SECTIONS, Config, ConfigError, build_config
 from sphmpi.io import config_to_toml
 
 __all__ = ["AXES", "DEFAULT_VARIANT", "NO_WALL", "Campaign", "CampaignError", "Case",
-           "IGNORED_KEYS", "Variant", "identity_settings", "load_campaign", "parse_campaign"]
+           "IGNORED_KEYS", "LEGACY_VALUES", "Variant", "identity_settings", "load_campaign", "parse_campaign"]
 
 #: the matrix axes, in the order of the cube's dimensions
 AXES: tuple[str, ...] = ("standoff", "p_inf", "resolution")
@@ -85,6 +87,12 @@ DEFAULT_VARIANT = "default"
 IGNORED_KEYS: frozenset[tuple[str, str]] = frozenset({("output", "dir"),
                                                       ("output", "progress_seconds"),
                                                       ("output", "checkpoint_every")})
+
+#: keys added after campaigns had been run, with the value that reproduces the runs made
+#: before the key existed: at that value a key is left out of a case's identity, so those
+#: cases keep their ids and stay valid (time.integrator = "predictor" is the integrator
+#: every run used before the symplectic one)
+LEGACY_VALUES: dict[tuple[str, str], Any] = {("time", "integrator"): "predictor"}
 
 _CAMPAIGN_KEYS = ("name", "description", "ranks", "preset", *AXES)
 _VARIANT_KEYS = ("name", "preset", "description")
@@ -113,9 +121,15 @@ def identity_settings(config: Mapping[str, Mapping[str, Any]]) -> dict[str, dict
     -------
     dict
         A copy without the keys of :data:`IGNORED_KEYS` (``output.dir``,
-        ``output.progress_seconds``).
+        ``output.progress_seconds``) and without a key of :data:`LEGACY_VALUES`
+        that holds its legacy value.
     """
-    return {section: {k: v for k, v in keys.items() if (section, k) not in IGNORED_KEYS}
+    def kept(section: str, key: str, value: Any) -> bool:
+        if (section, key) in IGNORED_KEYS:
+            return False
+        return (section, key) not in LEGACY_VALUES or value != LEGACY_VALUES[(section, key)]
+
+    return {section: {k: v for k, v in keys.items() if kept(section, k, v)}
             for section, keys in config.items()}
 
 

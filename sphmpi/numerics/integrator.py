@@ -1,6 +1,8 @@
-"""Kick-drift-kick leapfrog for liquid particles, and the time-step choice.
+"""Time integrators for liquid particles, and the time-step choice.
 
-One step of size dt, with rates a^n, drho^n from the previous evaluation:
+``time.integrator = "predictor"``: kick-drift-kick leapfrog with the density
+kicked like the velocities, as LAMMPS's ``fix sph`` (the paper's). With rates
+a^n, drho^n from the previous evaluation:
 
     v^{n+1/2}   = v^n + dt/2 a^n,        rho^{n+1/2} = rho^n + dt/2 drho^n
     x^{n+1}     = x^n + dt v^{n+1/2}
@@ -8,13 +10,36 @@ One step of size dt, with rates a^n, drho^n from the previous evaluation:
     a^{n+1}, drho^{n+1} = rates(x^{n+1}, v*, rho*)
     v^{n+1}     = v^{n+1/2} + dt/2 a^{n+1},  rho^{n+1} = rho^{n+1/2} + dt/2 drho^{n+1}
 
-Second order in dt, as LAMMPS's ``fix sph``. Wall particles never move; with
-``dynamic_wall`` their density follows the continuity equation (the dynamic
-boundary particles of Crespo et al. 2007, LAMMPS's ``fix sph/stationary``),
-so the wall pushes back as the liquid approaches and lets go as it leaves;
-otherwise they keep the density of P_inf (the paper's shell). Far-field ring
-particles drift with their prescribed velocity and keep their density (see
-``scene.boundary``).
+Second order, but for sound waves (rho' = -rho0 div v, v' = -c^2 grad rho /
+rho0, both rates taken at the same stage) it is Heun's method, which
+amplifies an undamped wave of frequency w by sqrt(1 + (w dt)^4 / 4) per step:
+the artificial viscosity must outrun that growth, so with alpha = 0.1 the
+liquid's kinetic energy runs away from CFL ~0.5 (benchmarks/NOTES.md 12).
+
+``time.integrator = "symplectic"`` (default): the density is a coordinate,
+drifted with the positions (Stormer-Verlet in (x, rho) and v):
+
+    v^{n+1/2}   = v^n + dt/2 a^n
+    x^{n+1/2}   = x^n + dt/2 v^{n+1/2}
+    drho^{n+1/2} = continuity(x^{n+1/2}, v^{n+1/2}, rho^n)       (numerics.rates)
+    rho^{n+1}   = rho^n + dt drho^{n+1/2}
+    x^{n+1}     = x^{n+1/2} + dt/2 v^{n+1/2}
+    a^{n+1}     = momentum(x^{n+1}, rho^{n+1}, v* = v^{n+1/2} + dt/2 a^n)
+    v^{n+1}     = v^{n+1/2} + dt/2 a^{n+1}
+
+For sound waves this is the leapfrog of a harmonic oscillator, neutral for
+w dt < 2 (the viscosity only damps), and the midpoint rule in the density
+keeps it second order where the flow moves the particles fast (evaluating the
+continuity rate at x^n instead lost 20% of the collapse's peak pressure at
+CFL 0.5). It costs a second, lighter pass over the pairs per step, and a
+second ghost refresh.
+
+Wall particles never move; with ``dynamic_wall`` their density follows the
+continuity equation (the dynamic boundary particles of Crespo et al. 2007,
+LAMMPS's ``fix sph/stationary``), so the wall pushes back as the liquid
+approaches and lets go as it leaves; otherwise they keep the density of
+P_inf (the paper's shell). Far-field ring particles drift with their
+prescribed velocity and keep their density (see ``scene.boundary``).
 
 Adaptive step (``time.dt = "cfl"``), over liquid particles:
 
@@ -62,6 +87,61 @@ def kick_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n, dt, dyn
             vxe[i] = vx[i]
             vye[i] = vy[i]
             rhoe[i] = rho[i]
+
+
+@njit(cache=True)
+def kick_half_drift(x, y, vx, vy, rho, ax, ay, kind, vxe, vye, rhoe, n, dt):
+    """Symplectic step, first part, particles 0..n-1: v^{n+1/2} = v^n + dt/2 a^n
+    (liquid) and x^{n+1/2} = x^n + dt/2 v^{n+1/2} (liquid and far-field ring); the
+    continuity pass then sees vxe, vye = v^{n+1/2} (0 on the wall) and rhoe = rho^n."""
+    hdt = 0.5 * dt
+    for i in range(n):
+        k = kind[i]
+        if k == LIQUID:
+            vx[i] += hdt * ax[i]
+            vy[i] += hdt * ay[i]
+        if k == WALL:
+            vxe[i] = 0.0
+            vye[i] = 0.0
+        else:
+            x[i] += hdt * vx[i]
+            y[i] += hdt * vy[i]
+            vxe[i] = vx[i]
+            vye[i] = vy[i]
+        rhoe[i] = rho[i]
+
+
+@njit(cache=True)
+def density_half_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n, dt,
+                       dynamic_wall):
+    """Symplectic step, second part: rho^{n+1} = rho^n + dt drho^{n+1/2} (liquid, and
+    the wall if dynamic), x^{n+1} = x^{n+1/2} + dt/2 v^{n+1/2}; the momentum pass then
+    sees rhoe = rho^{n+1} and, for the viscosity, vxe = v^{n+1/2} + dt/2 a^n."""
+    hdt = 0.5 * dt
+    for i in range(n):
+        k = kind[i]
+        if k == LIQUID or (k == WALL and dynamic_wall):
+            rho[i] += dt * drho[i]
+        if k == LIQUID:
+            vxe[i] = vx[i] + hdt * ax[i]
+            vye[i] = vy[i] + hdt * ay[i]
+        if k != WALL:
+            x[i] += hdt * vx[i]
+            y[i] += hdt * vy[i]
+        if k == FARFIELD:
+            vxe[i] = vx[i]
+            vye[i] = vy[i]
+        rhoe[i] = rho[i]
+
+
+@njit(cache=True)
+def velocity_kick(vx, vy, ax, ay, kind, n, dt):
+    """Symplectic step, last part: v^{n+1} = v^{n+1/2} + dt/2 a^{n+1} (liquid)."""
+    hdt = 0.5 * dt
+    for i in range(n):
+        if kind[i] == LIQUID:
+            vx[i] += hdt * ax[i]
+            vy[i] += hdt * ay[i]
 
 
 @njit(cache=True)

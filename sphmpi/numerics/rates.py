@@ -40,6 +40,21 @@ def update_eos(rho: np.ndarray, p: np.ndarray, pob2: np.ndarray, cs: np.ndarray,
         cs[i] = tait_sound_speed(r, rho0, c0)
 
 
+@njit(cache=True, inline="always")
+def continuity_pair(vdotr: float, f: float, r2: float, rhoi: float, rhoj: float, mi: float,
+                    mj: float, delta_hc: float, eps_h2: float) -> tuple[float, float]:
+    """(drho_i, drho_j) [kg m^-3 s^-1] of one pair: m_j (v_ij . x_ij) F and m_i (...) F,
+    plus, if delta_hc > 0, the delta-SPH density diffusion (see ``compute_rates``)."""
+    t = vdotr * f
+    d_i = mj * t
+    d_j = mi * t
+    if delta_hc > 0.0:
+        dd = -2.0 * delta_hc * (rhoj - rhoi) * f * r2 / (r2 + eps_h2)
+        d_i += dd * mj / rhoj
+        d_j -= dd * mi / rhoi
+    return d_i, d_j
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   rho: np.ndarray, pob2: np.ndarray, cs: np.ndarray, m: np.ndarray,
@@ -47,7 +62,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   kernel_code: int, h: float, support: float, alpha: float, eps: float,
                   ax: np.ndarray, ay: np.ndarray, drho: np.ndarray,
                   grad_scale: float = 1.0, delta_hc: float = 0.0,
-                  free_slip_kind: np.ndarray | None = None) -> None:
+                  free_slip_kind: np.ndarray | None = None, continuity: bool = True,
+                  momentum: bool = True) -> None:
     """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
 
     For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
@@ -74,6 +90,11 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     on approach to the wall but not on sliding along it. The continuity
     equation keeps the full relative velocity. Omitted (None), the branch is
     compiled out: the other wall options run the same code as before.
+    ``continuity = False`` leaves drho at 0, ``momentum = False`` leaves ax, ay
+    untouched: the symplectic integrator (numerics.integrator) evaluates the
+    continuity equation alone at the midpoint of the step and the momentum
+    equation alone at its end. The flags are loop-invariant branches (LLVM
+    unswitches them, as the kernel code).
     Hot-loop choices, each measured (benchmarks/NOTES.md): the pair index k runs
     unsigned (no negative-index wrap-around code; pair_j is unsigned too),
     error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one
@@ -83,8 +104,9 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     measured slower). The loop is bound by instruction throughput (~55 per pair).
     """
     for i in range(n_total):
-        ax[i] = 0.0
-        ay[i] = 0.0
+        if momentum:
+            ax[i] = 0.0
+            ay[i] = 0.0
         drho[i] = 0.0
     s2 = support * support
     inv_h, cf = kernel_gradient_constants(kernel_code, h)
@@ -113,26 +135,25 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
             f = kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_h, cf)
             vdotr = (vxi - vx[j]) * dx + (vyi - vy[j]) * dy
             mj = m[j]
-            t = vdotr * f
-            dri += mj * t
-            drho[j] += mi * t
-            if delta_hc > 0.0:
-                rhoj = rho[j]
-                dd = -2.0 * delta_hc * (rhoj - rhoi) * f * r2 / (r2 + eps_h2)
-                dri += dd * mj / rhoj
-                drho[j] -= dd * mi / rhoi
-            vdotr_visc = vdotr
-            if free_slip_kind is not None:
-                if free_slip_kind[i] == WALL or free_slip_kind[j] == WALL:
-                    vdotr_visc = (vyi - vy[j]) * dy
-            visc = monaghan_pi_pre(vdotr_visc, r2, ci, cs[j], rhoi, rho[j], alpha_h, eps_h2)
-            fac = (pi_ + pob2[j] + visc) * f
-            fx = fac * dx
-            fy = fac * dy
-            axi -= mj * fx
-            ayi -= mj * fy
-            ax[j] += mi * fx
-            ay[j] += mi * fy
-        ax[i] += axi
-        ay[i] += ayi
+            if continuity:
+                d_i, d_j = continuity_pair(vdotr, f, r2, rhoi, rho[j], mi, mj, delta_hc, eps_h2)
+                dri += d_i
+                drho[j] += d_j
+            if momentum:
+                vdotr_visc = vdotr
+                if free_slip_kind is not None:
+                    if free_slip_kind[i] == WALL or free_slip_kind[j] == WALL:
+                        vdotr_visc = (vyi - vy[j]) * dy
+                visc = monaghan_pi_pre(vdotr_visc, r2, ci, cs[j], rhoi, rho[j], alpha_h,
+                                       eps_h2)
+                fac = (pi_ + pob2[j] + visc) * f
+                fx = fac * dx
+                fy = fac * dy
+                axi -= mj * fx
+                ayi -= mj * fy
+                ax[j] += mi * fx
+                ay[j] += mi * fy
+        if momentum:
+            ax[i] += axi
+            ay[i] += ayi
         drho[i] += dri

@@ -1,0 +1,69 @@
+"""The two time integrators (numerics.integrator) on a small free collapse.
+
+The predictor integrator (LAMMPS's fix sph) takes both rates of the sound
+waves at the same stage, Heun's method for an oscillator, which amplifies
+every wave a little each step; the symplectic one drifts the density with the
+positions (leapfrog in (x, rho) and v), which leaves waves neutral. So beyond
+the predictor's safe step the symplectic collapse still follows the 2D
+Rayleigh-Plesset equation and gains no kinetic energy from the time step.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sphmpi.config import load_config
+from sphmpi.solver import Simulation
+
+# R0/dL = 10, R_S = 3 R0, 5 MPa, no wall (quarter domain): ~0.2 s a run
+SCENE = ["scene.standoff=none", "scene.resolution=10", "scene.liquid_radius=3.0"]
+
+
+def _collapse(tmp_path: Path, integrator: str, cfl: float) -> tuple[dict, np.ndarray]:
+    cfg = load_config(overrides=[*SCENE, f"time.integrator={integrator}", f"time.cfl={cfl}",
+                                 f"output.dir={tmp_path / f'{integrator}_{cfl}'}"])
+    sim = Simulation(cfg)
+    summary = sim.run()
+    return summary, sim.series_arrays()["kinetic_energy"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[tuple[str, float], tuple[dict, np.ndarray]]:
+    base = tmp_path_factory.mktemp("integrators")
+    cases = [("symplectic", c) for c in (0.25, 0.5, 0.75, 1.0)] + \
+        [("predictor", c) for c in (0.25, 0.75, 1.0)]
+    return {case: _collapse(base, *case) for case in cases}
+
+
+@pytest.mark.parametrize("cfl", [0.25, 0.5, 0.75, 1.0])
+def test_symplectic_collapse_follows_rayleigh_plesset_up_to_cfl_1(runs, cfl):
+    # measured t_c / t_RP: 0.994 (CFL 0.5), 0.996 (0.75), 1.005 (1.0)
+    s, _ = runs[("symplectic", cfl)]
+    assert s["status"] == "done"
+    ratio = s["collapse_time"] / s["rayleigh_plesset_collapse_time"]
+    assert abs(ratio - 1.0) < 0.02, f"t_c / t_RP = {ratio:.4f} at CFL {cfl}"
+
+
+def test_predictor_gains_energy_where_the_symplectic_does_not(runs):
+    # the predictor is fine at its own default step ...
+    s, _ = runs[("predictor", 0.25)]
+    assert abs(s["collapse_time"] / s["rayleigh_plesset_collapse_time"] - 1.0) < 0.02
+    # ... but at CFL 0.75 the growing waves drive the collapse early (measured 0.63 t_RP)
+    s, _ = runs[("predictor", 0.75)]
+    assert s["status"] == "unstable" or \
+        s["collapse_time"] < 0.85 * s["rayleigh_plesset_collapse_time"]
+    # and at CFL 1 they blow up (the kinetic energy bound stops the run)
+    assert runs[("predictor", 1.0)][0]["status"] == "unstable"
+
+
+def test_symplectic_kinetic_energy_does_not_depend_on_the_step(runs):
+    """Up to the collapse the liquid's kinetic energy is set by the far field's work,
+    not by the time step: its maximum before t_c agrees from CFL 0.25 to 1."""
+    peaks = {}
+    for cfl in (0.25, 1.0):
+        s, ke = runs[("symplectic", cfl)]
+        peaks[cfl] = float(np.max(ke))
+    assert peaks[1.0] == pytest.approx(peaks[0.25], rel=0.15), peaks
