@@ -31,8 +31,10 @@ listed too.
 
 Time to solution (``--no-tts`` skips it): the whole gamma = 1.2, 5 MPa,
 R0/dL = 40 collapse on 2 ranks: sphmpi with its default method (Wendland C2,
-CFL dt, half domain, early stop) against LAMMPS with the paper's settings run
-for the same physical time (t_end of the sphmpi run). That favours LAMMPS: the
+symplectic integrator at CFL 0.5, half domain, early stop), and at CFL 1.0 and
+with the predictor integrator for comparison (``TTS_RUNS``), against LAMMPS
+with the paper's settings run for the same physical time (t_end of the default
+run). That favours LAMMPS: the
 paper's method collapses later than the default one (benchmarks/results/
 rp_errors.md), so it would need more steps to capture the same events.
 """
@@ -274,24 +276,39 @@ def wendland_cutoff_rate(resolution: int, steps: int, repeats: int, lammps: Path
     return ours, theirs
 
 
-def time_to_solution(repeats: int, lammps: Path, work: Path, log) -> tuple[Timing, Timing]:
-    """Whole collapse at R0/dL 40 on 2 ranks: sphmpi default vs LAMMPS paper settings."""
+#: the sphmpi runs of the time-to-solution table: (label, --set overrides); the first is
+#: the recommended default, the others show what the step and the integrator buy
+TTS_RUNS: list[tuple[str, list[str]]] = [
+    ("sphmpi default (symplectic, CFL 0.5)", []),
+    ("sphmpi symplectic, CFL 1.0", ["time.cfl=1.0"]),
+    ("sphmpi predictor, CFL 0.25 (the default until session 4)",
+     ["time.integrator=predictor", "time.cfl=0.25"]),
+]
+
+
+def time_to_solution(repeats: int, lammps: Path, work: Path, log
+                     ) -> tuple[dict[str, Timing], Timing]:
+    """Whole collapse at R0/dL 40 on 2 ranks: sphmpi (``TTS_RUNS``, the default first)
+    against LAMMPS with the paper's settings for the default run's simulated time."""
     sets = [*SCENE_SETS[:3], "scene.resolution=40"]   # default symmetry (half domain)
-    ours, theirs = Timing(), Timing()
+    ours: dict[str, Timing] = {label: Timing() for label, _ in TTS_RUNS}
+    theirs = Timing()
     for rep in range(repeats):
-        loop, wall, s = run_sphmpi(work / "tts_sphmpi", 2, sets, None)
-        ours.loop.append(loop), ours.process.append(wall)
-        ours.particles, ours.steps = int(s["n_particles"]), int(s["n_steps"])
-        ours.extra = s
-        steps = int(math.ceil(float(s["final_time"]) / PAPER_DT))
+        for label, extra in TTS_RUNS:
+            loop, wall, s = run_sphmpi(work / "tts_sphmpi", 2, [*sets, *extra], None)
+            o = ours[label]
+            o.loop.append(loop), o.process.append(wall)
+            o.particles, o.steps, o.extra = int(s["n_particles"]), int(s["n_steps"]), s
+            log(f"  time to solution repeat {rep + 1}, {label}: {wall:.2f} s process "
+                f"({o.steps} steps, {o.particles} particles)")
         ldir = work / "tts_lammps"
         if rep == 0:
-            write_lammps_scene(40, ldir, steps)
+            default = ours[TTS_RUNS[0][0]].extra
+            write_lammps_scene(40, ldir, int(math.ceil(float(default["final_time"]) / PAPER_DT)))
         loop_l, wall_l, nsteps, atoms, nb = run_lammps(ldir, 2, lammps)
         theirs.loop.append(loop_l), theirs.process.append(wall_l)
         theirs.particles, theirs.steps, theirs.neighbours = atoms, nsteps, nb
-        log(f"  time to solution repeat {rep + 1}: sphmpi {wall:.2f} s process "
-            f"({ours.steps} steps, {ours.particles} particles), LAMMPS {wall_l:.2f} s process "
+        log(f"  time to solution repeat {rep + 1}: LAMMPS {wall_l:.2f} s process "
             f"({nsteps} steps, {atoms} particles)")
     return ours, theirs
 
@@ -361,27 +378,36 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
                   f"{t.median_loop():.3f} | {t.rate():.3g} |", "",
                   f"Ratio sphmpi / LAMMPS: **{o.rate() / t.rate():.2f}**"]
     if tts:
-        o, t = tts
+        runs, t = tts
+        o = runs[TTS_RUNS[0][0]]
         s = o.extra
         po, pt = statistics.median(o.process), statistics.median(t.process)
         lines += ["", "## Time to solution: the whole gamma = 1.2, 5 MPa, R0/dL = 40 collapse, "
                   "2 ranks", "",
-                  "sphmpi: its default method (Wendland C2, CFL dt, half domain, liquid radius "
-                  "4 R0, t_end = auto: the collapse detected and the wall pressure decayed). "
-                  "LAMMPS: the paper's settings on the full domain for the same physical time (t_end of the sphmpi run) at "
-                  "dt = 1e-10 s.", "",
+                  "sphmpi: its default method (Wendland C2, symplectic integrator, CFL 0.5 "
+                  "step, half domain, liquid radius 4 R0, t_end = auto: the collapse detected "
+                  "and the wall pressure decayed), and two other steps/integrators for "
+                  "comparison. LAMMPS: the paper's settings on the full domain for the same "
+                  "physical time (t_end of the default run) at dt = 1e-10 s. Repeats "
+                  "alternate between all rows.", "",
                   "| code | particles | steps | simulated time [us] | process s (median) | "
-                  "repeats [s] |", "|---|---|---|---|---|---|",
-                  f"| sphmpi default | {o.particles} | {o.steps} | "
-                  f"{float(s['final_time']) * 1e6:.3f} | {po:.2f} | "
-                  + ", ".join(f"{v:.2f}" for v in o.process) + " |",
-                  f"| LAMMPS paper settings | {t.particles} | {t.steps} | "
+                  "repeats [s] | LAMMPS / this | t_c [us] | peak wall pressure [MPa] | "
+                  "max jet speed [m/s] |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for label, _ in TTS_RUNS:
+            r = runs[label]
+            rs, pr = r.extra, statistics.median(r.process)
+            lines.append(f"| {label} | {r.particles} | {r.steps} | "
+                         f"{float(rs['final_time']) * 1e6:.3f} | {pr:.2f} | "
+                         + ", ".join(f"{v:.2f}" for v in r.process)
+                         + f" | **{pt / pr:.2f}** | {float(rs['collapse_time']) * 1e6:.4f} | "
+                         f"{float(rs['peak_wall_pressure']) / 1e6:.1f} | "
+                         f"{float(rs['max_jet_speed']):.1f} |")
+        lines += [f"| LAMMPS paper settings | {t.particles} | {t.steps} | "
                   f"{t.steps * PAPER_DT * 1e6:.3f} | {pt:.2f} | "
-                  + ", ".join(f"{v:.2f}" for v in t.process) + " |", "",
-                  f"**Time to solution LAMMPS / sphmpi = {pt / po:.2f}** (whole processes). "
-                  f"sphmpi's run: t_c = {float(s['collapse_time']) * 1e6:.4f} us, peak wall "
-                  f"pressure {float(s['peak_wall_pressure']) / 1e6:.1f} MPa.",
-                  f" {s['n_neighbour_builds']} neighbour-list builds in {s['n_steps']} steps."]
+                  + ", ".join(f"{v:.2f}" for v in t.process) + " | 1 | | | |", "",
+                  f"**Time to solution LAMMPS / sphmpi default = {pt / po:.2f}** (whole "
+                  f"processes). The default run: {s['n_neighbour_builds']} neighbour-list "
+                  f"builds in {s['n_steps']} steps."]
         timing = s.get("timing")
         if timing:
             loop = float(s["wall_seconds"])
@@ -393,9 +419,9 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
             lines += [f"| {k} | {v['min']:.2f} | {v['max']:.2f} | {100 * v['max'] / loop:.0f}% |"
                       for k, v in rows]
             rates = timing["rates"]["max"]
-            lines += ["", f"The pair forces alone (`rates`, {rates:.2f} s) bound the ratio: with "
-                      "every other phase and the start-up free, LAMMPS / sphmpi would be "
-                      f"{pt / rates:.1f}."]
+            lines += ["", f"The pair passes alone (`rates`: momentum, and the continuity pass "
+                      f"of the symplectic step; {rates:.2f} s) bound the ratio: with every other "
+                      f"phase and the start-up free, LAMMPS / sphmpi would be {pt / rates:.1f}."]
     text = "\n".join(lines) + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")

@@ -207,6 +207,25 @@ def test_expansion_names_ids_references(tmp_path: Path) -> None:
     assert camp.case("none", 5e7, 10).reference
 
 
+def test_predictor_integrator_keeps_the_identity_of_runs_made_before_the_key() -> None:
+    """time.integrator was added with the symplectic default; a case on the predictor
+    (the integrator of every earlier run) matches a summary that has no such key, and
+    keeps its id, so the paper preset's campaigns stay valid; the default does not."""
+    text = SMOKE.read_text()
+    paper = parse_campaign(text.replace('name = "smoke"', 'name = "smoke"\npreset = "paper"'))
+    for case in paper.cases:
+        old = case.config.to_dict()
+        assert old["time"].pop("integrator") == "predictor"
+        assert case.matches(old) == ""
+    default = load_campaign(SMOKE).cases[0]
+    old = default.config.to_dict()
+    old["time"].pop("integrator")
+    assert "time.integrator missing" in default.matches(old)
+    # changing the integrator of a case changes its id
+    pred = parse_campaign(text + '[time]\nintegrator = "predictor"\n')
+    assert not {c.id for c in pred.cases} & {c.id for c in load_campaign(SMOKE).cases}
+
+
 def test_patch_applies_to_matching_cases_only() -> None:
     text = SMALL.format(name="p", standoffs="0.6, 1.2",
                         extra="[[patch]]\nwhere = {standoff = [0.6, \"none\"]}\n"
