@@ -8,8 +8,8 @@ default ``time.integrator = "symplectic"`` (numerics.integrator):
 1. ``kick_half_drift``  half kick, half drift to the midpoint
 2. if a particle moved more than skin/2: migrate, re-balance, new halo and
    Verlet list (parallel.slabs); otherwise refresh the ghosts
-3. ``compute_continuity`` the density rate at the midpoint (paper Eq 3);
-   ``density_half_drift``: new density, second half drift
+3. ``compute_rates(momentum=False)`` the density rate at the midpoint (paper
+   Eq 3); ``density_half_drift``: new density, second half drift
 4. as 2
 5. ``update_eos``   Tait pressure and sound speed of the new density;
    with sph.wall = "adami" the wall pressure extrapolated from the liquid

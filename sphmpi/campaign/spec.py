@@ -52,11 +52,12 @@ leaving out ``output.dir``, ``output.progress_seconds`` and
 ``output.checkpoint_every``, which do not change the results (a resumed run
 is bit for bit the run it continues), and a key added later while it holds
 the value that reproduces the runs made before it existed
-(``LEGACY_VALUES``: ``time.integrator = "predictor"``). A case's directory is ``cases/<name>-<id>``, e.g.
-``cases/g1.2_p5MPa_r40-3f9a0c12d4``: the readable name says where the case
-sits in the matrix, the id changes whenever anything that changes its results
-changes (including sphmpi's defaults), so a result computed with other
-settings is never mistaken for this case's, nor overwritten.
+(``LEGACY_VALUES``: ``time.integrator = "predictor"``). A case's directory
+is ``cases/<name>-<id>``, e.g. ``cases/g1.2_p5MPa_r40-3f9a0c12d4``: the
+readable name says where the case sits in the matrix, the id changes whenever
+anything that changes its results changes (including sphmpi's defaults), so a
+result computed with other settings is never mistaken for this case's, nor
+overwritten.
 """
 
 from __future__ import annotations
@@ -75,7 +76,8 @@ from sphmpi.config import PRESETS, SECTIONS, Config, ConfigError, build_config
 from sphmpi.io import config_to_toml
 
 __all__ = ["AXES", "DEFAULT_VARIANT", "NO_WALL", "Campaign", "CampaignError", "Case",
-           "IGNORED_KEYS", "LEGACY_VALUES", "Variant", "identity_settings", "load_campaign", "parse_campaign"]
+           "IGNORED_KEYS", "LEGACY_VALUES", "Variant", "identity_settings", "load_campaign",
+           "parse_campaign"]
 
 #: the matrix axes, in the order of the cube's dimensions
 AXES: tuple[str, ...] = ("standoff", "p_inf", "resolution")
