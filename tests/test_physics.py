@@ -203,6 +203,29 @@ def test_lattice_continuity_uniform_compression(name: str) -> None:
                                rtol=1e-9)
 
 
+def test_continuity_alone_and_momentum_alone_match_the_full_rates() -> None:
+    """The symplectic integrator's two passes (momentum=False, then continuity=False)
+    give exactly the drho and the ax, ay of one full pass, and each leaves the other
+    equation's output untouched."""
+    rng = np.random.default_rng(7)
+    ps, _ = _lattice_rates("wendland_c2", 1.3, lambda x, y: 5e6 + 1e10 * x * y / 1e-5,
+                           lambda x, y: 3.0 * np.sin(x / 3e-5), lambda x, y: -2.0 * y / 1e-4,
+                           alpha=0.1)
+    ps.rho[:] *= 1.0 + 1e-3 * rng.standard_normal(ps.n_total)
+    nl = build_neighbour_list(ps, support_radius("wendland_c2", 1.3e-5), 3e-6)
+    args = (ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.pob2, ps.cs, ps.m, nl.pair_start, nl.pair_j,
+            ps.n_total, KERNEL_CODES["wendland_c2"], 1.3e-5,
+            support_radius("wendland_c2", 1.3e-5), 0.1, 0.01)
+    full = [np.zeros(ps.n_total) for _ in range(3)]
+    compute_rates(*args, *full, 1.0, 0.05 * 1.3e-5 * C0)
+    ax, ay, drho = (np.full(ps.n_total, 7.0) for _ in range(3))
+    compute_rates(*args, ax, ay, drho, 1.0, 0.05 * 1.3e-5 * C0, None, True, False)
+    assert np.array_equal(drho, full[2]) and np.all(ax == 7.0) and np.all(ay == 7.0)
+    compute_rates(*args, ax, ay, drho, 1.0, 0.05 * 1.3e-5 * C0, None, False, True)
+    assert np.array_equal(ax, full[0]) and np.array_equal(ay, full[1])
+    assert np.all(drho == 0.0) and np.abs(full[2]).max() > 0 and np.abs(full[0]).max() > 0
+
+
 @pytest.mark.parametrize("name", KERNELS)
 @pytest.mark.parametrize("h_over_dl", [1.3, 1.7])
 def test_lattice_gradient_correction_makes_lattice_gradients_exact(name: str,
