@@ -305,7 +305,7 @@ class Simulation:
         ps = self.ps
         vmax, amax = cfl_limits(ps.vx, ps.vy, ps.cs, ps.ax, ps.ay, ps.kind, ps.n_local)
         vmax, amax = self.domain.max(np.array([vmax, amax]))
-        return cfl_time_step(t.cfl, self.geo.h, vmax, amax)
+        return cfl_time_step(t.cfl, self.geo.h, vmax, amax, self.cfg.sph.alpha)
 
     def _rebuild(self) -> NeighbourList:
         """Migrate, re-balance, sort owned particles by cell, new halo and Verlet list."""

@@ -67,3 +67,23 @@ def test_symplectic_kinetic_energy_does_not_depend_on_the_step(runs):
         s, ke = runs[("symplectic", cfl)]
         peaks[cfl] = float(np.max(ke))
     assert peaks[1.0] == pytest.approx(peaks[0.25], rel=0.15), peaks
+
+
+def test_viscous_limit_caps_the_step_only_beyond_cfl_1_over_alpha():
+    from sphmpi.numerics.integrator import cfl_time_step
+    h, c = 1.3e-5, 1500.0
+    assert cfl_time_step(0.5, h, c, 0.0, alpha=1.0) == pytest.approx(0.5 * h / c)
+    assert cfl_time_step(1.5, h, c, 0.0, alpha=1.0) == pytest.approx(h / c)   # viscous
+    assert cfl_time_step(2.0, h, c, 0.0, alpha=0.1) == pytest.approx(2.0 * h / c)
+    assert cfl_time_step(2.0, h, c, 1e20, alpha=0.0) == pytest.approx(2.0 * (h / 1e20) ** 0.5)
+
+
+def test_alpha_1_runs_through_at_cfl_1_5(tmp_path):
+    """Without the viscous limit the symplectic run with alpha = 1 at CFL 1.5 blew up
+    (kinetic energy, stability map of session 4); with it the step stays at h / c."""
+    cfg = load_config(overrides=[*SCENE, "sph.alpha=1.0", "time.cfl=1.5",
+                                 f"output.dir={tmp_path}"])
+    sim = Simulation(cfg)
+    s = sim.run()
+    assert s["status"] == "done"
+    assert np.max(sim.series_arrays()["dt"]) <= sim.geo.h / cfg.sph.c0

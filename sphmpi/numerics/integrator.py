@@ -43,12 +43,15 @@ prescribed velocity and keep their density (see ``scene.boundary``).
 
 Adaptive step (``time.dt = "cfl"``), over liquid particles:
 
-    dt = cfl * min( h / max_i(c_i + |v_i|),  sqrt(h / max_i |a_i|) )
+    dt = min( cfl * min( h / max_i(c_i + |v_i|),  sqrt(h / max_i |a_i|) ),
+              h / (alpha max_i(c_i + |v_i|)) )
 
-the acoustic (CFL) and force criteria of Monaghan (1992). The viscous
-criterion of Monaghan's artificial viscosity, dt < 0.125 h^2 / nu with
-nu ~ alpha h c / 8, is h / (alpha c): for alpha <= 1 it never binds before the
-acoustic one, so it is not evaluated separately.
+the acoustic (CFL) and force criteria of Monaghan (1992), and the explicit
+diffusion limit of Monaghan's artificial viscosity, dt < 0.125 h^2 / nu with
+nu ~ alpha h c / 8, i.e. h / (alpha c). That last one is a stability bound of
+its own, not scaled by cfl: it binds only where cfl > 1 / alpha, e.g. alpha = 1
+beyond CFL 1, which the symplectic integrator otherwise allows (the stability
+map of session 4 had Wendland with alpha = 1 blow up at CFL 1.5).
 """
 
 from __future__ import annotations
@@ -186,8 +189,11 @@ def cfl_limits(vx, vy, cs, ax, ay, kind, n):
     return vmax, math.sqrt(amax)
 
 
-def cfl_time_step(cfl: float, h: float, signal_speed: float, max_accel: float) -> float:
-    """Adaptive time step [s] from the two criteria above."""
+def cfl_time_step(cfl: float, h: float, signal_speed: float, max_accel: float,
+                  alpha: float = 0.0) -> float:
+    """Adaptive time step [s] from the three criteria above (h [m], signal speed
+    max(c + |v|) [m/s], max |a| [m/s^2], Monaghan alpha)."""
     dt_acoustic = h / signal_speed if signal_speed > 0 else math.inf
     dt_force = math.sqrt(h / max_accel) if max_accel > 0 else math.inf
-    return cfl * min(dt_acoustic, dt_force)
+    dt_viscous = h / (alpha * signal_speed) if alpha > 0 and signal_speed > 0 else math.inf
+    return min(cfl * min(dt_acoustic, dt_force), dt_viscous)
