@@ -67,7 +67,9 @@ def main() -> None:
                     r = subprocess.run(cmd, capture_output=True, text=True)
                     sf = Path(tmp) / "summary.json"
                     if r.returncode != 0 or not sf.exists():
-                        last = (r.stderr.strip().splitlines() or ["?"])[-1]
+                        lines = r.stderr.strip().splitlines() or ["?"]
+                        # the error line (the run's timing line may follow it)
+                        last = next((ln for ln in reversed(lines) if "ERROR" in ln), lines[-1])
                         row = f"| {variant} | {res} | {p / 1e6:g} | failed: {last} | | | |"
                     else:
                         s = read_summary(sf)
