@@ -75,10 +75,7 @@ def _add_subcommands(parser: argparse.ArgumentParser,
                           "mpiexec next to this Python, i.e. the venv's)")
     run.add_argument("--progress-seconds", type=float, default=60.0,
                      help="a progress line at least this often while cases run [s]")
-    run.add_argument("--retry", action="store_true",
-                     help="also re-run the cases whose run ended unstable or without a "
-                          "collapse (by default they are settled: the same settings give the "
-                          "same verdict)")
+    run.add_argument("--retry", action="store_true", help=RETRY_HELP)
     run.add_argument("--dry-run", action="store_true",
                      help="list the cases, their directories and status; run nothing")
     agg = sub.add_parser("aggregate", help="write DIR/cube.nc from the case directories",
@@ -150,6 +147,12 @@ def print_dry_run(campaign: Campaign, out: Path) -> None:
         print(f"{case.name:{width}s} {case.id}  ranks {case.ranks}  "
               f"{out / 'cases' / case.dirname}  {chk.status}"
               + (f" ({chk.message})" if chk.message and not chk.ok else ""))
+
+
+#: help of --retry, for `sphmpi campaign run` and the studies that run campaigns
+RETRY_HELP = ("also re-run the cases whose run ended unstable or without a collapse (by "
+              "default they are settled: the same settings give the same verdict; after a "
+              "change of the code they may not)")
 
 
 def run_campaign(campaign: Campaign, out: Path, jobs: int, log: logging.Logger,

@@ -506,6 +506,8 @@ def _dry_run(campaign: Campaign, out: Path, jobs: int) -> None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``sphmpi study accuracy CAMPAIGN.toml [--out DIR] [--jobs N] [--dry-run]``."""
+    from sphmpi.campaign.cli import RETRY_HELP
+
     parser.add_argument("campaign", help="campaign TOML file with [[variant]] tables, e.g. "
                                          "campaigns/accuracy.toml")
     parser.add_argument("--out", default=None,
@@ -520,8 +522,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "nothing")
     parser.add_argument("--score-only", action="store_true",
                         help="run nothing: re-aggregate DIR/cube.nc from the case directories "
-                             "and score them (the runner would re-run unstable and "
-                             "no_collapse cases)")
+                             "and score them")
+    parser.add_argument("--retry", action="store_true", help=RETRY_HELP)
 
 
 def run(args: argparse.Namespace, log: logging.Logger) -> int:
@@ -553,7 +555,7 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
         aggregate(out, campaign=campaign)
         rc = 0
     else:
-        rc = run_campaign(campaign, out, args.jobs, log, mpiexec)
+        rc = run_campaign(campaign, out, args.jobs, log, mpiexec, retry=args.retry)
     if rc == EXIT_INTERRUPTED:
         return rc
     cube_path = out / CUBE_FILE

@@ -386,6 +386,8 @@ def summarise(results: list[Result]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from sphmpi.campaign.cli import RETRY_HELP
+
     parser.add_argument("--out", default=str(DEFAULT_OUT),
                         help=f"study directory (default {DEFAULT_OUT})")
     parser.add_argument("--jobs", type=int, default=1, help="cases run at once (default 1)")
@@ -400,6 +402,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true",
                         help="write the campaign file, list the points and their status; "
                              "run nothing")
+    parser.add_argument("--retry", action="store_true", help=RETRY_HELP)
 
 
 def run(args: argparse.Namespace, log: logging.Logger) -> int:
@@ -432,7 +435,7 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
         for r in collect(points, campaign, out):
             print(f"{r.point.name:30s} {r.outcome:11s} {r.reason or r.message}")
         return 0
-    rc = run_campaign(campaign, out, args.jobs, log)
+    rc = run_campaign(campaign, out, args.jobs, log, retry=args.retry)
     if rc == 4:  # interrupted: the runner said so; a re-run resumes
         return rc
     results = collect(points, campaign, out)
