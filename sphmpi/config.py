@@ -294,8 +294,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {
         "sph": {"kernel": "lucy", "h_over_dl": 1.3, "alpha": 1.0, "wall": "fixed_density",
                 "gradient_correction": "none", "delta": 0.0},
-        # cfl is unused with the fixed step; it keeps the value it had when the preset's
-        # campaign cases were run (the default then), so that they keep their identity
+        # cfl: the predictor's safe step, for a run that swaps the fixed step for
+        # dt = "cfl" (unused otherwise); also the value the preset's campaign cases were
+        # run with (the default then), so that they keep their identity
         "time": {"dt": 1e-10, "integrator": "predictor", "cfl": 0.25},
         "scene": {"boundary": "fixed_shell"},
     },

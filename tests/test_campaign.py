@@ -296,11 +296,11 @@ def test_variant_layering_order() -> None:
         "plain_nowall_p50MPa_r10": ("lucy", 0.7, 1e-10, 0.1, "fixed_shell", "none"),
         "plain_g0.6_p50MPa_r10": ("lucy", 0.7, 1e-10, 0.3, "fixed_shell", 0.6),
         "plain_g1.2_p50MPa_r10": ("lucy", 0.7, 1e-10, 0.3, "fixed_shell", 1.2),
-        # the variant's preset over the fixed tables (alpha 1), its settings over its
-        # preset (kernel, dt), a patch over the variant (lucy at 0.6), the axes last
+        # the variant's preset over the fixed tables (alpha 1, cfl 0.25), its settings
+        # over its preset (kernel, dt), a patch over the variant (lucy at 0.6), the axes last
         "mixed_nowall_p50MPa_r10": ("cubic_spline", 1.0, "cfl", 0.1, "fixed_shell", "none"),
-        "mixed_g0.6_p50MPa_r10": ("lucy", 1.0, "cfl", 0.3, "fixed_shell", 0.6),
-        "mixed_g1.2_p50MPa_r10": ("cubic_spline", 1.0, "cfl", 0.3, "fixed_shell", 1.2),
+        "mixed_g0.6_p50MPa_r10": ("lucy", 1.0, "cfl", 0.25, "fixed_shell", 0.6),
+        "mixed_g1.2_p50MPa_r10": ("cubic_spline", 1.0, "cfl", 0.25, "fixed_shell", 1.2),
     }
     assert camp.case(0.6, 5e7, 10, "mixed").config.sph.kernel == "lucy"
     with pytest.raises(KeyError):
