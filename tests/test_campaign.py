@@ -410,6 +410,32 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
 
 
 @pytest.mark.slow
+def test_case_checks_from_many_threads_do_not_crash(smoke_run: tuple[Path, float]) -> None:
+    """The runner checks finished cases from its worker threads; HDF5 in the pip wheels
+    is not thread-safe, and before check_case took results.HDF5_LOCK four threads
+    checking these three cases segfaulted (or bus-errored) in 3 of 3 tries (and a
+    --jobs 2 campaign test failed with exit -11 about once in ten). In a subprocess,
+    so that a crash fails this test and not the session."""
+    out, _ = smoke_run
+    code = (
+        "import sys, threading\n"
+        "from pathlib import Path\n"
+        "from sphmpi.campaign import check_case, load_campaign\n"
+        "camp = load_campaign(sys.argv[1]); out = Path(sys.argv[2])\n"
+        "bad = []\n"
+        "def work():\n"
+        "    for _ in range(5):\n"
+        "        for c in camp.cases:\n"
+        "            chk = check_case(c, out / 'cases' / c.dirname)\n"
+        "            bad.extend([chk.message] if not chk.ok else [])\n"
+        "ts = [threading.Thread(target=work) for _ in range(4)]\n"
+        "[t.start() for t in ts]; [t.join() for t in ts]\n"
+        "sys.exit(1 if bad else 0)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(SMOKE), str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+
+
 def test_smoke_cube_is_complete_and_finite(smoke_run: tuple[Path, float]) -> None:
     out, _ = smoke_run
     with xr.open_dataset(out / "cube.nc") as cube:

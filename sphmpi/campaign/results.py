@@ -25,6 +25,7 @@ failures of the run, so the runner does not re-run it unless asked
 from __future__ import annotations
 
 import json
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,8 @@ __all__ = ["GOOD", "SETTLED", "CaseCheck", "RUNNER_FILE", "check_case", "instabi
 GOOD = "done"
 #: the solver's verdicts on a method: finished runs that the runner does not repeat
 SETTLED = ("unstable", "no_collapse")
+#: serialises the HDF5 (netCDF4, h5py) calls of the threads of one process
+HDF5_LOCK = threading.Lock()
 #: written by the campaign runner into the case directory after the run
 RUNNER_FILE = "runner.json"
 
@@ -165,7 +168,9 @@ def check_case(case: Case, case_dir: Path) -> CaseCheck:
     try:
         import xarray as xr
 
-        with xr.open_dataset(case_dir / "timeseries.nc", engine="netcdf4") as ds:
+        # HDF5 as built into the pip wheels is not thread-safe, and the campaign runner
+        # checks finished cases from its worker threads: concurrent opens segfaulted
+        with HDF5_LOCK, xr.open_dataset(case_dir / "timeseries.nc", engine="netcdf4") as ds:
             missing = [v for v in ("time", "wall_probe_pressure") if v not in ds.variables]
     except (OSError, ValueError, RuntimeError, KeyError) as exc:
         return CaseCheck("incomplete", f"timeseries.nc cannot be opened: {exc}")
