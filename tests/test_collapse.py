@@ -5,8 +5,9 @@ Scenes are small (R0/dL = 12, liquid radius 3-4 R0, ~5-8k particles) and driven
 hard (P_inf = 50 MPa) so that each takes about a second; each runs once per module.
 
 Measured on the reference machine (Wendland C2, h = 1.3 dL, alpha = 0.1, pressure
-far-field ring, quarter domain), relative error of t_c against Eq 6 with r_inf = R_S,
-over R0/dL = 11-14 and CFL 0.25 / 0.2:
+far-field ring, quarter domain; the predictor integrator, the default until session
+4: the tests now run the symplectic one at CFL 0.5 within the same bounds), relative
+error of t_c against Eq 6 with r_inf = R_S, over R0/dL = 11-14 and CFL 0.25 / 0.2:
 
     R_S/R0 = 3: -0.52% .. +1.16% (res 12: -0.52%)   RMS (R_eq - R_RP)/R0 0.013-0.018
     R_S/R0 = 4: -0.15% .. +0.63% (res 12: -0.00%)   RMS 0.022-0.024
@@ -200,8 +201,8 @@ def test_quarter_domain_matches_full_domain(sym3: Run) -> None:
 
 # ============================================================================ wall (gamma = 1.2)
 #
-# Measured at R_S = 4 R0, 50 MPa, R0/dL = 11-14, CFL 0.25 and 0.2 (res 12 CFL 0.25 in
-# brackets, the run tested here):
+# Measured at R_S = 4 R0, 50 MPa, R0/dL = 11-14, CFL 0.25 and 0.2 with the predictor
+# integrator (res 12 CFL 0.25 in brackets, the run tested here until session 4):
 #   max jet speed    wall 896-936 m/s (931), symmetric 409-553 m/s (539): ratio 1.68-2.19 (1.73)
 #   peak wall probe  20-30 P_inf (23.5, tracked every step), at 1.07-1.16 t_c (1.074)
 #   t_c wall / t_c symmetric 1.20-1.26 (1.256)
