@@ -329,3 +329,27 @@ def test_report_campaign_cost_reads_every_summary(tmp_path: Path) -> None:
     assert cost["particle_steps"] == pytest.approx(6 * 100 * 50)
     only = rep.campaign_cost(rep.case_costs(src), {("none", 5e7, 20)})
     assert only["cases"] == 1
+
+
+def test_report_peaks_come_from_the_case_series_not_the_cube_axis(tmp_path: Path) -> None:
+    """The cube's history of a case is re-sampled on an axis set by every case of the
+    cube, which moved a run's peaks when another case changed; wall_peaks reads the
+    case's own timeseries.nc when the case directory is there."""
+    rep = _report_module()
+    cube = make_cube([0.0, 0.6, 1.0], [5e7], [40])   # flat synthetic histories
+    path = write_cube(cube, tmp_path / "c" / "cube.nc")
+    src = rep.load_sources(tmp_path, "c")[0]
+    assert rep.wall_peaks(src, 0.6, 5e7, 40) == []       # no case directory: the cube
+    t_inf = float(cube["collapse_time_reference"].sel(p_inf=5e7, resolution=40))
+    t = np.linspace(0.0, 1.5 * t_inf, 3001)
+    bump = lambda at, width, height: height * np.exp(-((t / t_inf - at) / width) ** 2)
+    p = 5e7 + bump(1.18, 0.004, 1.26e9) + bump(1.26, 0.004, 1.78e9)  # narrow, two peaks
+    name = str(cube["case_name"].sel(standoff=0.6, p_inf=5e7, resolution=40).values)
+    case_id = str(cube["case_id"].sel(standoff=0.6, p_inf=5e7, resolution=40).values)
+    d = path.parent / "cases" / f"{name}-{case_id}"
+    d.mkdir(parents=True)
+    xr.Dataset({"wall_probe_pressure": ("time", p)}, coords={"time": t}).to_netcdf(
+        d / "timeseries.nc", engine="netcdf4")
+    peaks = rep.wall_peaks(src, 0.6, 5e7, 40)
+    assert [round(pk.time, 2) for pk in peaks] == [1.18, 1.26]
+    assert peaks[1].value == pytest.approx(5e7 + 1.78e9, rel=1e-3)

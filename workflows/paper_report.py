@@ -300,12 +300,29 @@ def check_pressure_max_at_zero(src: Source, p_inf: float, resolution: int) -> Ve
                    f"{second[0]:g} (R0/dL = {resolution})", src.label)
 
 
-def wall_peaks(c: Any, standoff: float, p_inf: float, resolution: int) -> list[Peak]:
-    """Peaks of a case's wall probe history on the cube's t/t_inf axis (values in Pa)."""
-    h = np.asarray(c["wall_probe_pressure"].sel(standoff=standoff, p_inf=p_inf,
-                                                 resolution=resolution,
-                                                 method="nearest").values, dtype=float)
-    return find_peaks(np.asarray(c["time"].values, dtype=float), h)
+def wall_peaks(src: Source, standoff: float, p_inf: float, resolution: int) -> list[Peak]:
+    """Peaks of a case's wall probe history (values in Pa, times in t/t_inf), from the
+    case's own samples (its ``timeseries.nc``), not the cube's common t/t_inf axis:
+    that axis spans the latest end of any case, so re-sampling on it moved the peaks
+    of a run whenever another case of the cube changed (5774 -> 5080 MPa, session 4).
+    Without the case directory (a cube on its own) the cube's history is used."""
+    import xarray as xr
+
+    c = src.cube
+    at = dict(standoff=standoff, p_inf=p_inf, resolution=resolution)
+    name = str(c["case_name"].sel(**at, method="nearest").values)
+    case_id = str(c["case_id"].sel(**at, method="nearest").values)
+    t_inf = float(c["collapse_time_reference"].sel(p_inf=p_inf, resolution=resolution,
+                                                    method="nearest"))
+    series = Path(src.path).parent / "cases" / f"{name}-{case_id}" / "timeseries.nc"
+    if not series.is_file():
+        return find_peaks(np.asarray(c["time"].values, dtype=float),
+                          np.asarray(c["wall_probe_pressure"].sel(**at, method="nearest")
+                                     .values, dtype=float))
+    with xr.open_dataset(series, engine="netcdf4") as ds:
+        t = np.asarray(ds["time"].values, dtype=float)
+        p = np.asarray(ds["wall_probe_pressure"].values, dtype=float)
+    return find_peaks(t / t_inf, p)
 
 
 def check_fig6(src: Source, p_inf: float = 5e7) -> list[Verdict]:
@@ -332,7 +349,7 @@ def check_fig6(src: Source, p_inf: float = 5e7) -> list[Verdict]:
         why = f"the cube has no gamma 0, 0.6, 1.0 at {p_inf / 1e6:g} MPa"
         return [Verdict("Fig 6", s, k, None, why, src.label, note)
                 for s, k in ((s5, c5), (s6, c6), (s7, c7), (s8, c8))]
-    pk = {g: wall_peaks(c, g, p_inf, r) for g in (0.0, 0.6, 1.0)}
+    pk = {g: wall_peaks(src, g, p_inf, r) for g in (0.0, 0.6, 1.0)}
     done = {g: _statuses(c, standoff=g, p_inf=p_inf, resolution=r) == "done" for g in pk}
     p0 = _sel(c, "peak_wall_pressure", standoff=0.0, p_inf=p_inf, resolution=r)
     if done[0.0]:
@@ -564,7 +581,7 @@ def fig6_table(src: Source, p_inf: float = 5e7) -> str:
         at = dict(standoff=g, p_inf=p_inf, resolution=r)
         st = _statuses(c, **at)
         pmax, tmax = _sel(c, "peak_wall_pressure", **at), _sel(c, "peak_wall_pressure_time", **at)
-        pk = wall_peaks(c, g, p_inf, r) if st == "done" else []
+        pk = wall_peaks(src, g, p_inf, r) if st == "done" else []
 
         def peak(k: int) -> str:
             return (f"{pk[k].value / 1e6:.0f} MPa at {pk[k].time * t_inf * 1e6:.4f} us "
@@ -873,8 +890,9 @@ def build_report(root: Path, docs: Path, charts: bool = True,
     md += ["## Fig 6: wall pressure histories", "", f"**Paper:** {PAPER_TEXT['Fig 6']}", ""]
     md += fig_block(("fig6_wall_pressure", "fig6_wall_pressure_paper", "fig6_wall_pressure_r40",
                      "fig6_wall_pressure_paper_r20"))
-    md += ["Peaks: local maxima of the probe history (sampled every `output.every` steps, on "
-           "the cube's t/t_inf axis) with a prominence of at least 0.25 of the history's range"
+    md += ["Peaks: local maxima of the probe history (each case's own samples, every "
+           "`output.every` steps, in t/t_inf) with a prominence of at least 0.25 of the "
+           "history's range"
            ", at least 0.02 t_inf apart (`sphmpi.charts.wall_pressure.find_peaks`); the "
            "'peak wall p' column is the run's every-step maximum (summary.json), which a "
            "sampled history can miss.", ""]
