@@ -394,7 +394,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"study directory (default {DEFAULT_OUT})")
     parser.add_argument("--jobs", type=int, default=1, help="cases run at once (default 1)")
     parser.add_argument("--scan", choices=("full", "planes"), default="planes",
-                        help=f"planes (default, 90 points, ~3 min on one quiet core, 10-13 min on a loaded one): kernel x step "
+                        help=f"planes (default, 90 points, ~3 min on one quiet core, 10-13 "
+                             f"min on a loaded one): kernel x step "
                              f"x alpha at h = {PLANE_H} dL and kernel x h x alpha at "
                              f"{PLANE_STEP}; full: the whole kernel x step x alpha x h product "
                              "(252 points, ~25-35 min: each case costs 4-9 s, mostly process "
