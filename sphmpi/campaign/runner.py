@@ -523,21 +523,11 @@ class CampaignRunner:
         # entries of the cases that were cancelled or stopped
         checks = self.check_all()
         for c in todo:
-            final = checks[c.dirname]
             if c.dirname not in recorded:
+                final = checks[c.dirname]
                 self._record(c, status="interrupted" if interrupted else final.status,
                              message="campaign interrupted before this case finished"
                              if interrupted else final.message)
-                continue
-            with self._state_lock:
-                entry = self._state["cases"][c.dirname]
-                before = (entry.get("status"), entry.get("message", ""))
-            if before[0] != final.status:
-                # the check right after the run disagreed with the files now (seen once
-                # in CI: "incomplete" just after a run, "done" here); the files decide
-                self.log.warning(f"campaign {camp.name}: case {c.name} was {before[0]} just "
-                                 f"after its run ({before[1]}) and is {final.status} now")
-                self._record(c, status=final.status, message=final.message)
         if interrupted:
             return EXIT_INTERRUPTED
         n_bad = sum(not ch.ok for ch in checks.values())
