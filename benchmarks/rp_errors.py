@@ -29,7 +29,7 @@ VARIANTS: dict[str, list[str]] = {
     "default": [],
     # the default before session 4: LAMMPS's predictor integrator at CFL 0.25
     "predictor_cfl0.25": ["--set", "time.integrator=predictor", "--set", "time.cfl=0.25"],
-    "predictor_cfl0.5": ["--set", "time.integrator=predictor"],
+    "predictor_cfl0.5": ["--set", "time.integrator=predictor", "--set", "time.cfl=0.5"],
     "symplectic_cfl1": ["--set", "time.cfl=1.0"],
     "paper": ["--preset", "paper"],
     "paper_Rs10": ["--preset", "paper", "--set", "scene.liquid_radius=10"],

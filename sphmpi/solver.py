@@ -276,27 +276,30 @@ class Simulation:
             self.nlist = self._rebuild()
 
     # -- phases -----------------------------------------------------------------
-    def _evaluate_rates(self) -> None:
-        ps, geo, sph = self.ps, self.geo, self.cfg.sph
-        n = ps.n_total
-        update_eos(ps.rhoe, ps.p, ps.pob2, ps.cs, n, sph.rho0, sph.c0, self.b)
-        if self.wall is not None:
-            self.wall.apply(ps, self.nlist, self.domain)
-        compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
-                      self.nlist.pair_start, self.nlist.pair_j, n, geo.kernel_code, geo.h,
-                      geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
-                      self.grad_scale, sph.delta * geo.h * sph.c0,
-                      ps.kind if self.wall is not None else None,  # adami: free-slip
-                      self.cfg.time.integrator == "predictor")
-
-    def _evaluate_continuity(self) -> None:
-        """drho alone, from the ghost-refreshed positions, vxe and rhoe (symplectic);
-        ax, ay keep a^n."""
+    def _pair_pass(self, continuity: bool, momentum: bool) -> None:
+        """compute_rates over the Verlet list with the ghost-refreshed positions, vxe
+        and rhoe: drho if ``continuity``, ax, ay if ``momentum`` (the other is left
+        as it was)."""
         ps, geo, sph = self.ps, self.geo, self.cfg.sph
         compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
                       self.nlist.pair_start, self.nlist.pair_j, ps.n_total, geo.kernel_code,
                       geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
-                      self.grad_scale, sph.delta * geo.h * sph.c0, None, True, False)
+                      self.grad_scale, sph.delta * geo.h * sph.c0,
+                      ps.kind if self.wall is not None else None,  # adami: free-slip
+                      continuity, momentum)
+
+    def _evaluate_rates(self) -> None:
+        """EOS (and the Adami wall), then the momentum equation, and with the predictor
+        integrator the continuity equation in the same pass."""
+        ps, sph = self.ps, self.cfg.sph
+        update_eos(ps.rhoe, ps.p, ps.pob2, ps.cs, ps.n_total, sph.rho0, sph.c0, self.b)
+        if self.wall is not None:
+            self.wall.apply(ps, self.nlist, self.domain)
+        self._pair_pass(continuity=self.cfg.time.integrator == "predictor", momentum=True)
+
+    def _evaluate_continuity(self) -> None:
+        """drho alone at the midpoint (symplectic integrator); ax, ay keep a^n."""
+        self._pair_pass(continuity=True, momentum=False)
 
     def _next_dt(self) -> float:
         t = self.cfg.time

@@ -24,6 +24,7 @@ of a cube; a missing cube is reported as missing, not as a failure.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import subprocess
@@ -306,8 +307,6 @@ def wall_peaks(src: Source, standoff: float, p_inf: float, resolution: int) -> l
     that axis spans the latest end of any case, so re-sampling on it moved the peaks
     of a run whenever another case of the cube changed (5774 -> 5080 MPa, session 4).
     Without the case directory (a cube on its own) the cube's history is used."""
-    import xarray as xr
-
     c = src.cube
     at = dict(standoff=standoff, p_inf=p_inf, resolution=resolution)
     name = str(c["case_name"].sel(**at, method="nearest").values)
@@ -319,10 +318,19 @@ def wall_peaks(src: Source, standoff: float, p_inf: float, resolution: int) -> l
         return find_peaks(np.asarray(c["time"].values, dtype=float),
                           np.asarray(c["wall_probe_pressure"].sel(**at, method="nearest")
                                      .values, dtype=float))
+    return list(_series_peaks(str(series), t_inf))
+
+
+@functools.lru_cache(maxsize=None)
+def _series_peaks(series: str, t_inf: float) -> tuple[Peak, ...]:
+    """find_peaks of one timeseries.nc's wall probe pressure against t / t_inf (the
+    Fig 6 checks and table ask for the same cases: each file is read once)."""
+    import xarray as xr
+
     with xr.open_dataset(series, engine="netcdf4") as ds:
         t = np.asarray(ds["time"].values, dtype=float)
         p = np.asarray(ds["wall_probe_pressure"].values, dtype=float)
-    return find_peaks(t / t_inf, p)
+    return tuple(find_peaks(t / t_inf, p))
 
 
 def check_fig6(src: Source, p_inf: float = 5e7) -> list[Verdict]:
