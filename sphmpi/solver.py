@@ -54,8 +54,8 @@ from sphmpi.log import ensure_mpi, process_age
 from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_drift,
                                         final_kick, kick_drift, kick_half_drift,
                                         reflect_at_plane, velocity_kick)
-from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list,
-                                        max_displacement2, sort_owned_by_cell)
+from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, list_is_stale,
+                                        sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, update_eos
 from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, SlabDomain, balanced_cuts,
@@ -379,18 +379,16 @@ class Simulation:
                                  "the far-field shell)", np.where(finite, outside, -np.inf))
 
     def _maybe_rebuild(self) -> None:
+        """Refresh the ghosts, then rebuild if the list may miss a pair (on any rank)."""
         ps, ph, clock = self.ps, self.phase_seconds, wallclock.perf_counter
         t0 = clock()
-        d2 = self.domain.max(max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_local))
-        if 4.0 * d2 > self.geo.skin**2:
+        self.domain.exchange_ghosts(ps)
+        t1 = clock()
+        ph["ghosts"] += t1 - t0
+        if self.domain.max(float(list_is_stale(ps, self.nlist, self.geo.skin))):
             self.nlist = self._rebuild()
             self.state.n_rebuilds += 1
-            ph["neighbour"] += clock() - t0
-        else:
-            t1 = clock()
-            self.domain.exchange_ghosts(ps)
-            ph["neighbour"] += t1 - t0
-            ph["ghosts"] += clock() - t1
+        ph["neighbour"] += clock() - t1
 
     def _update_farfield(self) -> None:
         if self.cfg.scene.boundary != "pressure":

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import make_particles
-from sphmpi.numerics.neighbours import build_neighbour_list, max_displacement2
+from sphmpi.numerics.neighbours import build_neighbour_list, list_is_stale, max_displacement2
 from sphmpi.scene.particles import FARFIELD, LIQUID, STATE_FIELDS, WALL, WORK_FIELDS
 
 SUPPORT = 2.6e-5  # m (Wendland C2 at h = 1.3 dL, dL = 10 um)
@@ -190,6 +190,62 @@ def test_skin_covers_moves_up_to_half_the_skin() -> None:
     now = _brute_force_pairs(ps.x, ps.y, ps.kind, ps.pid, ps.n_local, SUPPORT)
     assert len(now) > 100
     assert now <= old
+
+
+def _pid_pairs(ps, nl) -> set[tuple[int, int]]:
+    return {(min(int(ps.pid[i]), int(ps.pid[j])), max(int(ps.pid[i]), int(ps.pid[j])))
+            for i, j in _list_pairs(ps, nl)}
+
+
+def test_stale_test_never_misses_a_pair() -> None:
+    """list_is_stale False => every interacting pair within the support at the moved
+    positions is in the old list. Motions: a translation, a rotation and a strain
+    about a random point (the collapse's coherent moves), plus noise; many of them
+    fail the usual test 2 max |d| <= skin, so the sharper test is exercised."""
+    rng = np.random.default_rng(11)
+    kept_beyond_usual = 0
+    for trial in range(80):
+        ps = _cloud(100 + trial, 600, 80, kinds=(LIQUID, WALL, FARFIELD))
+        nl = build_neighbour_list(ps, SUPPORT, SKIN)
+        old = _pid_pairs(ps, nl)
+        x0, y0 = rng.uniform(-1e-4, 1e-4, 2)
+        shift = rng.normal(scale=0.8 * SKIN, size=2)
+        grad = rng.normal(scale=rng.choice([0.003, 0.02, 0.06]), size=(2, 2))
+        noise = rng.choice([0.0, 0.05, 0.3, 0.6]) * SKIN
+        rx, ry = ps.x - x0, ps.y - y0
+        ps.x += shift[0] + grad[0, 0] * rx + grad[0, 1] * ry + rng.normal(scale=noise + 1e-30,
+                                                                           size=ps.n_total)
+        ps.y += shift[1] + grad[1, 0] * rx + grad[1, 1] * ry + rng.normal(scale=noise + 1e-30,
+                                                                           size=ps.n_total)
+        if list_is_stale(ps, nl, SKIN):
+            continue
+        now = _brute_force_pairs(ps.x, ps.y, ps.kind, ps.pid, ps.n_local, SUPPORT)
+        assert now <= old, f"trial {trial}: {len(now - old)} pairs missed"
+        if 4.0 * max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) > SKIN**2:
+            kept_beyond_usual += 1
+    assert kept_beyond_usual >= 8
+
+
+def test_stale_test_on_translation_and_approach() -> None:
+    """A rigid translation by 0.9 skin leaves the list valid (the usual test would
+    rebuild); two particles moving 0.51 skin each towards each other make it stale."""
+    ps = _cloud(3, 500, 50, kinds=(LIQUID, WALL))
+    nl = build_neighbour_list(ps, SUPPORT, SKIN)
+    ps.x += 0.9 * SKIN
+    assert not list_is_stale(ps, nl, SKIN)
+    ps.x[:] = ps.xb
+    i = 0
+    j = int(np.argmin(np.where(np.arange(ps.n_total) == i, np.inf,
+                               np.hypot(ps.x - ps.x[i], ps.y - ps.y[i]))))
+    ux, uy = ps.x[j] - ps.x[i], ps.y[j] - ps.y[i]
+    norm = np.hypot(ux, uy)
+    for k, sign in ((i, 0.51), (j, -0.51)):
+        ps.x[k] += sign * SKIN * ux / norm
+        ps.y[k] += sign * SKIN * uy / norm
+    assert list_is_stale(ps, nl, SKIN)
+    # beyond (r_l + skin) / 2 the absolute test decides, whatever the motion
+    ps.x[:] = ps.xb + 0.5 * (SUPPORT + 2 * SKIN) * 1.001
+    assert list_is_stale(ps, nl, SKIN)
 
 
 def test_max_displacement2() -> None:

@@ -32,6 +32,24 @@ Index arrays: pair_start is int64 (n_total + 1,), pair_j uint32 (n_pairs,)
 (unsigned: the pair loop then needs no negative-index wrap-around code, and
 half the bytes of int64; a view of the first n_pairs entries of a buffer sized
 by the candidate count); cell_start and cell_index are int64.
+
+When to rebuild (``list_is_stale``): two particles whose distance at the build
+was at least the list radius r_l = support + skin can have come within the
+support only if their displacements since the build differ by more than the
+skin. The usual test, 2 max_i |d_i| > skin, bounds |d_i - d_j| by
+|d_i| + |d_j|; but the collapse moves whole neighbourhoods together, so the
+difference is much smaller than either. The test used is exact for that bound
+and sharper: the held particles (owned, ghosts, mirrors) are binned at the
+build into "motion cells" of side 2 r_l, each cell keeps the box
+[min, max] of its particles' displacement components, and the list is stale
+if, for a cell and itself or one of its eight neighbours, the largest
+component-wise difference of their boxes exceeds the skin in length, or if
+2 max_i |d_i| > r_l + skin (particles two or more motion cells apart were at
+least 2 r_l apart: only their absolute displacements can close that gap).
+Each rank tests the particles it holds; pairs of particles that no rank holds
+together were at least 2 r_l apart, so the second condition on every rank
+covers them. On the default collapse it rebuilds 40% less often than the usual
+test, with the same interacting pairs (benchmarks/NOTES.md, item 13).
 """
 
 from __future__ import annotations
@@ -287,6 +305,11 @@ class NeighbourList:
     pair_j: np.ndarray
     grid: CellGrid
     radius: float
+    #: motion cell (int64, (n_total,)) of each held particle at the build, on a grid
+    #: of side 2 radius with motion_ncx x motion_ncy cells (see list_is_stale)
+    motion_cell: np.ndarray
+    motion_ncx: int
+    motion_ncy: int
 
     @property
     def n_pairs(self) -> int:
@@ -390,7 +413,12 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
                    grid.ncx, grid.ncy, radius, pair_start, pair_j, True)
     ps.xb[:n] = ps.x[:n]
     ps.yb[:n] = ps.y[:n]
-    return NeighbourList(pair_start, pair_j, grid, radius)
+    motion, _ = make_grid(ps, 2.0 * radius)
+    motion_cell = np.empty(n, dtype=np.int64)
+    cell_of(ps.x, ps.y, n, motion.x0, motion.y0, motion.size, motion.ncx, motion.ncy,
+            motion_cell)
+    return NeighbourList(pair_start, pair_j, grid, radius, motion_cell, motion.ncx,
+                         motion.ncy)
 
 
 @njit(cache=True, inline="always")
@@ -432,3 +460,61 @@ def max_displacement2(x: np.ndarray, y: np.ndarray, xb: np.ndarray, yb: np.ndarr
     b0 = b1 if b1 > b0 else b0
     b2 = b3 if b3 > b2 else b2
     return b2 if b2 > b0 else b0
+
+
+@njit(cache=True, error_model="numpy")
+def _relative_motion_exceeds(x, y, xb, yb, n, cell, ncx, ncy, skin):
+    """True if two held particles in the same or adjacent motion cells may have
+    displacements that differ by more than ``skin`` [m] (from each cell's box of
+    displacement components)."""
+    ncell = ncx * ncy
+    lo_x = np.full(ncell, np.inf)
+    hi_x = np.full(ncell, -np.inf)
+    lo_y = np.full(ncell, np.inf)
+    hi_y = np.full(ncell, -np.inf)
+    for i in range(n):
+        c = cell[i]
+        dx = x[i] - xb[i]
+        dy = y[i] - yb[i]
+        lo_x[c] = min(lo_x[c], dx)
+        hi_x[c] = max(hi_x[c], dx)
+        lo_y[c] = min(lo_y[c], dy)
+        hi_y[c] = max(hi_y[c], dy)
+    s2 = skin * skin
+    for cy in range(ncy):
+        for cx in range(ncx):
+            a = cy * ncx + cx
+            if lo_x[a] > hi_x[a]:  # empty
+                continue
+            # the cell itself and the four of its eight neighbours after it
+            for k in range(5):
+                ox = (0, 1, -1, 0, 1)[k]
+                oy = (0, 0, 1, 1, 1)[k]
+                bx = cx + ox
+                by = cy + oy
+                if bx < 0 or bx >= ncx or by >= ncy:
+                    continue
+                b = by * ncx + bx
+                if lo_x[b] > hi_x[b]:
+                    continue
+                ex = max(hi_x[a] - lo_x[b], hi_x[b] - lo_x[a])
+                ey = max(hi_y[a] - lo_y[b], hi_y[b] - lo_y[a])
+                if ex * ex + ey * ey > s2:
+                    return True
+    return False
+
+
+def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float) -> bool:
+    """True if the Verlet list may miss a pair within the support, judged from the
+    particles this rank holds (owned and ghosts, whose positions must be current:
+    call after the ghost refresh). ``skin`` [m]. Every rank must take the same
+    decision: combine the results with a maximum over ranks. See the module
+    docstring for the test and why it is exact."""
+    n = ps.n_total
+    d2 = max_displacement2(ps.x, ps.y, ps.xb, ps.yb, n)
+    if 4.0 * d2 <= skin * skin:
+        return False  # the usual test passes: nothing can have come in
+    if 4.0 * d2 > (nlist.radius + skin) ** 2:
+        return True
+    return bool(_relative_motion_exceeds(ps.x, ps.y, ps.xb, ps.yb, n, nlist.motion_cell,
+                                         nlist.motion_ncx, nlist.motion_ncy, skin))
