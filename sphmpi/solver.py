@@ -44,6 +44,7 @@ from sphmpi import __version__
 from sphmpi.config import Config
 from sphmpi.diagnostics.collapse import collapse_time, run_results
 from sphmpi.diagnostics.probes import (VOID_PHI, ProbeGrids, interpolate_at_points,
+                                       interpolate_near_slab,
                                        liquid_statistics, make_probe_grids,
                                        mean_probe_pressure)
 from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time
@@ -175,7 +176,10 @@ class Simulation:
         self._diag_y = np.concatenate([g.void_y, g.probe_y])
         self._diag_cap = np.concatenate([np.full(len(g.void_x), VOID_PHI),
                                          np.full(len(g.probe_x), np.inf)])
-        self._probe_cap = np.full(len(g.probe_x), np.inf)
+        #: wall probe samples not yet summed over ranks (track_peak, _flush_probe):
+        #: their times [s] and this rank's (phi, wsum, pw) rows, shape (>= k, 3, n_points)
+        self._probe_times: list[float] = []
+        self._probe_buffer = np.zeros((cfg.output.every, 3, len(g.probe_x)))
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init)
@@ -515,21 +519,47 @@ class Simulation:
         return phi, wsum, pw
 
     def track_peak(self) -> None:
-        """Update the peak wall probe pressure; called every step, since the
-        pressure pulses of the collapse last only a few steps."""
+        """Sample the wall probe; called every step, since the pressure pulses of the
+        collapse last only a few steps. Each step adds this rank's share into a row of
+        a buffer (one jitted call, nothing allocated); :meth:`_flush_probe` sums the
+        rows over ranks and updates the peak at the next output step: one collective
+        per output step instead of one per step."""
         t0 = wallclock.perf_counter()
-        _, wsum, pw = self._interpolate(self.grids.probe_x, self.grids.probe_y,
-                                        self._probe_cap)
-        p = mean_probe_pressure(wsum, pw)
+        ps, geo, grid, dom, g = self.ps, self.geo, self.nlist.grid, self.domain, self.grids
+        if len(self._probe_times) == len(self._probe_buffer):
+            self._flush_probe()  # guard: record() flushes at least every output.every steps
+        row = self._probe_buffer[len(self._probe_times)]
+        row.fill(0.0)
+        lo, hi = dom.reach(geo.support)
+        interpolate_near_slab(g.probe_x, g.probe_y, lo, hi, dom.axis == "x", ps.x, ps.y, ps.m,
+                              ps.rho, ps.kind, dom.image_of, grid.cell_start, grid.cell_index,
+                              grid.x0, grid.y0, grid.size, grid.ncx, grid.ncy,
+                              geo.kernel_code, geo.h, geo.support, self.cfg.sph.rho0, self.b,
+                              row[0], row[1], row[2])
+        self._probe_times.append(self.state.time)
+        self.phase_seconds["probe"] += wallclock.perf_counter() - t0
+
+    def _flush_probe(self) -> None:
+        """Complete the buffered probe samples (collective) and update from them, in
+        time order, the peak wall probe pressure and the last time it was loud."""
+        k = len(self._probe_times)
+        if k == 0:
+            return
+        t0 = wallclock.perf_counter()
+        samples = self.domain.sum(self._probe_buffer[:k])  # (k, 3, n_points)
         st = self.state
-        if p > st.peak_wall_pressure:
-            st.peak_wall_pressure, st.peak_wall_pressure_time = p, st.time
         p_inf = self.cfg.scene.p_inf
-        if p - p_inf >= self.cfg.time.decay_fraction * (st.peak_wall_pressure - p_inf):
-            st.last_loud_time = st.time
+        for time, (_, wsum, pw) in zip(self._probe_times, samples):
+            p = mean_probe_pressure(wsum, pw)
+            if p > st.peak_wall_pressure:
+                st.peak_wall_pressure, st.peak_wall_pressure_time = p, time
+            if p - p_inf >= self.cfg.time.decay_fraction * (st.peak_wall_pressure - p_inf):
+                st.last_loud_time = time
+        self._probe_times = []
         self.phase_seconds["probe"] += wallclock.perf_counter() - t0
 
     def record(self) -> dict[str, float]:
+        self._flush_probe()
         t0 = wallclock.perf_counter()
         d = self.diagnostics()
         st = self.state
@@ -619,7 +649,11 @@ class Simulation:
         every_steps, every_seconds = checkpoint_interval(out.checkpoint_every)
         t_ckpt = t_start
         try:
-            while st.time < self.end_time():
+            while True:
+                if st.time >= self.end_time():
+                    self._flush_probe()  # samples not yet summed may move the end time
+                    if st.time >= self.end_time():
+                        break
                 self.advance()
                 self.track_peak()
                 if st.step == steps_at_start + 1:
@@ -663,7 +697,8 @@ class Simulation:
                               f"{self.cfg.time.max_time_factor} x the Rayleigh-Plesset time)")
             elif not math.isfinite(tc):
                 st.message = f"no collapse before t_end = {st.time:.3e} s"
-        except UnstableRun as exc:
+        except UnstableRun as exc:  # raised on every rank together
+            self._flush_probe()
             st.status = "unstable"
             st.message = str(exc)
             st.instability = exc.record()
@@ -680,6 +715,7 @@ class Simulation:
                            (self.domain.rank == 0 and stop_file.exists()))
 
     def _write_checkpoint(self) -> None:
+        self._flush_probe()  # the checkpoint holds the peak of every step so far
         t0 = wallclock.perf_counter()
         ck = self.checkpoint()
         if ck is not None:

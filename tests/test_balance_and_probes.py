@@ -6,7 +6,9 @@
   images, so probe sums over owned particles and their images need no density
   exchange;
 - ``interpolate_at_points`` with a phi cap classifies void points exactly as
-  the full sum does.
+  the full sum does;
+- the wall probe's peak is that of the every-step samples, however seldom
+  (output.every) they are summed over ranks.
 """
 
 from __future__ import annotations
@@ -110,3 +112,19 @@ def test_void_points_see_the_mirror_images(quarter: Simulation) -> None:
     finally:
         quarter.domain.image_of[:] = img
     assert np.sum(owned_only < VOID_PHI) > np.sum(full < VOID_PHI)
+
+
+def test_probe_peak_does_not_depend_on_when_samples_are_summed() -> None:
+    """The wall probe is sampled every step and its samples summed over ranks at
+    output steps (Simulation._flush_probe): the peak and its time must be those of
+    the every-step samples whatever the output interval."""
+    runs = []
+    for every in (1, 7, 50):
+        cfg = load_config(overrides=["scene.resolution=10", "scene.standoff=0.6",
+                                     "scene.p_inf=5e7", "scene.liquid_radius=3.0",
+                                     "time.t_end=8e-7", f"output.every={every}",
+                                     "output.dir=unused"])
+        s = Simulation(cfg).run()
+        runs.append((s["peak_wall_pressure"], s["peak_wall_pressure_time"], s["n_steps"]))
+    assert runs[0][0] > 2 * 5e7  # a real peak, well above P_inf
+    assert runs[1] == runs[0] and runs[2] == runs[0]

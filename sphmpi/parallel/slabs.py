@@ -186,12 +186,18 @@ class SlabDomain:
         ints = {f: getattr(ps, f)[idx] for f in INT_FIELDS}
         ps.set_arrays(floats, ints, len(idx))
 
+    def reach(self, width: float) -> tuple[float, float]:
+        """[lo, hi) [m] of the cut coordinate within ``width`` [m] of this rank's slab:
+        the points an owned particle, or its mirror image, can reach with a kernel of
+        support ``width``."""
+        return float(self.cuts[self.rank] - width), float(self.cuts[self.rank + 1] + width)
+
     def near(self, x: np.ndarray, y: np.ndarray, width: float) -> np.ndarray:
         """Boolean mask of the points (x, y) [m] within ``width`` [m] of this rank's slab
-        (those an owned particle, or its mirror image, can reach with a kernel of
-        support ``width``)."""
+        (see :meth:`reach`)."""
         c = x if self.axis == "x" else y
-        return (c >= self.cuts[self.rank] - width) & (c < self.cuts[self.rank + 1] + width)
+        lo, hi = self.reach(width)
+        return (c >= lo) & (c < hi)
 
     def _owner(self, coord: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.cuts, coord, side="right") - 1
