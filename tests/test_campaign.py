@@ -226,6 +226,20 @@ def test_predictor_integrator_keeps_the_identity_of_runs_made_before_the_key() -
     assert not {c.id for c in pred.cases} & {c.id for c in load_campaign(SMOKE).cases}
 
 
+def test_order_only_keys_do_not_change_a_case() -> None:
+    """sph.skin, parallel.axis and parallel.rebalance_threshold change only the order
+    of the sums: a case keeps its id whatever they are, and a run made with other
+    values of them counts as the case's result; any other key changes the id."""
+    text = SMOKE.read_text()
+    default = load_campaign(SMOKE).cases
+    tuned = parse_campaign(text + '[sph]\nskin = 0.6\n[parallel]\naxis = "y"\n'
+                           'rebalance_threshold = 0.03\n').cases
+    assert [c.id for c in tuned] == [c.id for c in default]
+    assert default[0].matches(tuned[0].config.to_dict()) == ""
+    other = parse_campaign(text + "[sph]\nalpha = 0.2\n").cases
+    assert not {c.id for c in other} & {c.id for c in default}
+
+
 def test_patch_applies_to_matching_cases_only() -> None:
     text = SMALL.format(name="p", standoffs="0.6, 1.2",
                         extra="[[patch]]\nwhere = {standoff = [0.6, \"none\"]}\n"

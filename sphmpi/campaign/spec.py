@@ -52,7 +52,10 @@ leaving out ``output.dir``, ``output.progress_seconds`` and
 ``output.checkpoint_every``, which do not change the results (a resumed run
 is bit for bit the run it continues), and a key added later while it holds
 the value that reproduces the runs made before it existed
-(``LEGACY_VALUES``: ``time.integrator = "predictor"``). A case's directory
+(``LEGACY_VALUES``: ``time.integrator = "predictor"``); the keys that only
+change the order of the sums (``ORDER_ONLY_KEYS``: ``sph.skin``,
+``parallel.axis``, ``parallel.rebalance_threshold``) count at their default
+values, whatever the case sets. A case's directory
 is ``cases/<name>-<id>``, e.g. ``cases/g1.2_p5MPa_r40-3f9a0c12d4``: the
 readable name says where the case sits in the matrix, the id changes whenever
 anything that changes its results changes (including sphmpi's defaults), so a
@@ -72,11 +75,12 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-from sphmpi.config import PRESETS, SECTIONS, Config, ConfigError, build_config
+from sphmpi.config import (PRESETS, SECTIONS, Config, ConfigError, ParallelConfig,
+                           SphConfig, build_config)
 from sphmpi.io import config_to_toml
 
 __all__ = ["AXES", "DEFAULT_VARIANT", "NO_WALL", "Campaign", "CampaignError", "Case",
-           "IGNORED_KEYS", "LEGACY_VALUES", "Variant", "identity_settings", "load_campaign",
+           "IGNORED_KEYS", "LEGACY_VALUES", "ORDER_ONLY_KEYS", "Variant", "identity_settings", "load_campaign",
            "parse_campaign"]
 
 #: the matrix axes, in the order of the cube's dimensions
@@ -95,6 +99,18 @@ IGNORED_KEYS: frozenset[tuple[str, str]] = frozenset({("output", "dir"),
 #: cases keep their ids and stay valid (time.integrator = "predictor" is the integrator
 #: every run used before the symplectic one)
 LEGACY_VALUES: dict[tuple[str, str], Any] = {("time", "integrator"): "predictor"}
+
+#: keys that change only the order in which the sums of a step are taken (when lists
+#: are rebuilt and particles re-sorted, which rank holds which particle), never which
+#: terms are summed: a case's identity takes them at these (their default) values, so
+#: tuning them for speed keeps every case, and every cube, valid. Sessions 4-5 measured
+#: Verlet skins of 0.3 / 0.5 / 0.7 dL to give the same t_c, peak pressure and jet speed
+#: to every printed digit (benchmarks/NOTES.md, items 12 and 13).
+ORDER_ONLY_KEYS: dict[tuple[str, str], Any] = {
+    ("sph", "skin"): SphConfig.skin,
+    ("parallel", "axis"): ParallelConfig.axis,
+    ("parallel", "rebalance_threshold"): ParallelConfig.rebalance_threshold,
+}
 
 _CAMPAIGN_KEYS = ("name", "description", "ranks", "preset", *AXES)
 _VARIANT_KEYS = ("name", "preset", "description")
@@ -123,15 +139,17 @@ def identity_settings(config: Mapping[str, Mapping[str, Any]]) -> dict[str, dict
     -------
     dict
         A copy without the keys of :data:`IGNORED_KEYS` (``output.dir``,
-        ``output.progress_seconds``) and without a key of :data:`LEGACY_VALUES`
-        that holds its legacy value.
+        ``output.progress_seconds``), without a key of :data:`LEGACY_VALUES`
+        that holds its legacy value, and with the keys of
+        :data:`ORDER_ONLY_KEYS` at their canonical values.
     """
     def kept(section: str, key: str, value: Any) -> bool:
         if (section, key) in IGNORED_KEYS:
             return False
         return (section, key) not in LEGACY_VALUES or value != LEGACY_VALUES[(section, key)]
 
-    return {section: {k: v for k, v in keys.items() if kept(section, k, v)}
+    return {section: {k: ORDER_ONLY_KEYS.get((section, k), v) for k, v in keys.items()
+                      if kept(section, k, v)}
             for section, keys in config.items()}
 
 
