@@ -176,6 +176,9 @@ class Simulation:
         self._diag_y = np.concatenate([g.void_y, g.probe_y])
         self._diag_cap = np.concatenate([np.full(len(g.void_x), VOID_PHI),
                                          np.full(len(g.probe_x), np.inf)])
+        #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
+        #: they stray up to the skin out of it (numerics.neighbours.list_is_stale)
+        self._reach = self.geo.support + self.geo.skin
         #: wall probe samples not yet summed over ranks (track_peak, _flush_probe):
         #: their times [s] and this rank's (phi, wsum, pw) rows, shape (>= k, 3, n_points)
         self._probe_times: list[float] = []
@@ -502,9 +505,9 @@ class Simulation:
         ``phi_cap`` as in :func:`interpolate_at_points`."""
         ps, geo, grid, dom = self.ps, self.geo, self.nlist.grid, self.domain
         # each rank adds the share of its owned particles (and their mirror images)
-        # at the points within one support of its slab; one sum over ranks completes
-        # them (no density exchange to the ghosts, one collective per call)
-        near = np.nonzero(dom.near(pts_x, pts_y, geo.support))[0]
+        # at the points they reach; one sum over ranks completes them (no density
+        # exchange to the ghosts, one collective per call)
+        near = np.nonzero(dom.near(pts_x, pts_y, self._reach))[0]
         share = np.zeros((3, len(near)))
         interpolate_at_points(pts_x[near], pts_y[near], ps.x, ps.y, ps.m, ps.rho, ps.kind,
                               dom.image_of, grid.cell_start, grid.cell_index, grid.x0, grid.y0,
@@ -530,7 +533,7 @@ class Simulation:
             self._flush_probe()  # guard: record() flushes at least every output.every steps
         row = self._probe_buffer[len(self._probe_times)]
         row.fill(0.0)
-        lo, hi = dom.reach(geo.support)
+        lo, hi = dom.reach(self._reach)
         interpolate_near_slab(g.probe_x, g.probe_y, lo, hi, dom.axis == "x", ps.x, ps.y, ps.m,
                               ps.rho, ps.kind, dom.image_of, grid.cell_start, grid.cell_index,
                               grid.x0, grid.y0, grid.size, grid.ncx, grid.ncy,

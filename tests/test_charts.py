@@ -331,6 +331,21 @@ def test_report_campaign_cost_reads_every_summary(tmp_path: Path) -> None:
     assert only["cases"] == 1
 
 
+def _case_series_next_to(cube: xr.Dataset, path: Path) -> None:
+    """Give the gamma = 0.6, 50 MPa, R0/dL 40 case of a cube at ``path`` its own
+    timeseries.nc, with two narrow peaks at t/t_inf = 1.18 and 1.26."""
+    t_inf = float(cube["collapse_time_reference"].sel(p_inf=5e7, resolution=40))
+    t = np.linspace(0.0, 1.5 * t_inf, 3001)
+    bump = lambda at, width, height: height * np.exp(-((t / t_inf - at) / width) ** 2)
+    p = 5e7 + bump(1.18, 0.004, 1.26e9) + bump(1.26, 0.004, 1.78e9)
+    name = str(cube["case_name"].sel(standoff=0.6, p_inf=5e7, resolution=40).values)
+    case_id = str(cube["case_id"].sel(standoff=0.6, p_inf=5e7, resolution=40).values)
+    d = path.parent / "cases" / f"{name}-{case_id}"
+    d.mkdir(parents=True)
+    xr.Dataset({"wall_probe_pressure": ("time", p)}, coords={"time": t}).to_netcdf(
+        d / "timeseries.nc", engine="netcdf4")
+
+
 def test_report_peaks_come_from_the_case_series_not_the_cube_axis(tmp_path: Path) -> None:
     """The cube's history of a case is re-sampled on an axis set by every case of the
     cube, which moved a run's peaks when another case changed; wall_peaks reads the
@@ -340,16 +355,24 @@ def test_report_peaks_come_from_the_case_series_not_the_cube_axis(tmp_path: Path
     path = write_cube(cube, tmp_path / "c" / "cube.nc")
     src = rep.load_sources(tmp_path, "c")[0]
     assert rep.wall_peaks(src, 0.6, 5e7, 40) == []       # no case directory: the cube
-    t_inf = float(cube["collapse_time_reference"].sel(p_inf=5e7, resolution=40))
-    t = np.linspace(0.0, 1.5 * t_inf, 3001)
-    bump = lambda at, width, height: height * np.exp(-((t / t_inf - at) / width) ** 2)
-    p = 5e7 + bump(1.18, 0.004, 1.26e9) + bump(1.26, 0.004, 1.78e9)  # narrow, two peaks
-    name = str(cube["case_name"].sel(standoff=0.6, p_inf=5e7, resolution=40).values)
-    case_id = str(cube["case_id"].sel(standoff=0.6, p_inf=5e7, resolution=40).values)
-    d = path.parent / "cases" / f"{name}-{case_id}"
-    d.mkdir(parents=True)
-    xr.Dataset({"wall_probe_pressure": ("time", p)}, coords={"time": t}).to_netcdf(
-        d / "timeseries.nc", engine="netcdf4")
+    _case_series_next_to(cube, path)
     peaks = rep.wall_peaks(src, 0.6, 5e7, 40)
     assert [round(pk.time, 2) for pk in peaks] == [1.18, 1.26]
     assert peaks[1].value == pytest.approx(5e7 + 1.78e9, rel=1e-3)
+
+
+def test_wall_pressure_chart_draws_the_case_series(tmp_path: Path) -> None:
+    """sphmpi chart wall-pressure plots and marks the peaks of a case's own samples
+    when its directory sits next to the cube (the report's peaks, the same function)."""
+    from sphmpi.charts.wall_pressure import histories
+
+    cube = make_cube([0.0, 0.6, 1.0], [5e7], [40])
+    path = write_cube(cube, tmp_path / "c" / "cube.nc")
+    hist, peaks = histories(str(path), standoffs=[0.6])
+    assert peaks == [] and len(hist) == np.isfinite(
+        cube["wall_probe_pressure"].sel(standoff=0.6, p_inf=5e7, resolution=40)).sum()
+    _case_series_next_to(cube, path)
+    hist, peaks = histories(str(path), standoffs=[0.6])
+    assert len(hist) == 3001
+    assert [round(pk[5], 2) for pk in peaks] == [1.18, 1.26]
+    assert peaks[1][7] == pytest.approx(5e7 + 1.78e9, rel=1e-3)

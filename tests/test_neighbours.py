@@ -204,12 +204,12 @@ def test_stale_test_never_misses_a_pair() -> None:
     fail the usual test 2 max |d| <= skin, so the sharper test is exercised."""
     rng = np.random.default_rng(11)
     kept_beyond_usual = 0
-    for trial in range(80):
+    for trial in range(120):
         ps = _cloud(100 + trial, 600, 80, kinds=(LIQUID, WALL, FARFIELD))
         nl = build_neighbour_list(ps, SUPPORT, SKIN)
         old = _pid_pairs(ps, nl)
         x0, y0 = rng.uniform(-1e-4, 1e-4, 2)
-        shift = rng.normal(scale=0.8 * SKIN, size=2)
+        shift = rng.normal(scale=0.45 * SKIN, size=2)
         grad = rng.normal(scale=rng.choice([0.003, 0.02, 0.06]), size=(2, 2))
         noise = rng.choice([0.0, 0.05, 0.3, 0.6]) * SKIN
         rx, ry = ps.x - x0, ps.y - y0
@@ -223,7 +223,7 @@ def test_stale_test_never_misses_a_pair() -> None:
         assert now <= old, f"trial {trial}: {len(now - old)} pairs missed"
         if 4.0 * max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) > SKIN**2:
             kept_beyond_usual += 1
-    assert kept_beyond_usual >= 8
+    assert kept_beyond_usual >= 8, kept_beyond_usual
 
 
 def test_stale_test_on_translation_and_approach() -> None:
@@ -243,9 +243,46 @@ def test_stale_test_on_translation_and_approach() -> None:
         ps.x[k] += sign * SKIN * ux / norm
         ps.y[k] += sign * SKIN * uy / norm
     assert list_is_stale(ps, nl, SKIN)
-    # beyond (r_l + skin) / 2 the absolute test decides, whatever the motion
-    ps.x[:] = ps.xb + 0.5 * (SUPPORT + 2 * SKIN) * 1.001
+    # a move beyond the skin makes it stale, whatever the motion (a rigid one here)
+    ps.x[:] = ps.xb + 1.001 * SKIN
     assert list_is_stale(ps, nl, SKIN)
+
+
+def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
+    """While list_is_stale is False, the build's cell grid still holds every particle
+    within the support of a point in the 3 x 3 cells around it: the interpolation at
+    fixed points (void grid, wall probe) equals the brute-force sum. Rigid moves, each
+    the largest that the test lets through."""
+    from sphmpi.diagnostics.probes import interpolate_at_points
+    from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
+
+    rng = np.random.default_rng(5)
+    ps = _cloud(21, 900, 0, kinds=(LIQUID,))
+    ps.m[:] = 1e-10
+    ps.rho[:] = 1000.0
+    nl = build_neighbour_list(ps, SUPPORT, SKIN)
+    g = nl.grid
+    px, py = rng.uniform(-8e-5, 8e-5, 400), rng.uniform(-1.6e-4, 4e-5, 400)
+    h = SUPPORT / 2.0
+    code = KERNEL_CODES["wendland_c2"]
+    for ang in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):
+        for f in np.linspace(4.0, 0.5, 36):
+            ps.x[:] = ps.xb + f * SKIN * np.cos(ang)
+            ps.y[:] = ps.yb + f * SKIN * np.sin(ang)
+            if not list_is_stale(ps, nl, SKIN):
+                break
+        assert f > 0.5  # beyond the usual test's skin / 2
+        out = np.zeros((3, len(px)))
+        interpolate_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind,
+                              np.arange(ps.n_total), g.cell_start, g.cell_index, g.x0, g.y0,
+                              g.size, g.ncx, g.ncy, code, h, SUPPORT, 1000.0, 1e8,
+                              np.full(len(px), np.inf), out[0], out[1], out[2])
+        r = np.hypot(px[:, None] - ps.x[None, :], py[:, None] - ps.y[None, :])
+        inside = r < SUPPORT
+        assert inside.sum() > 1000
+        w = np.vectorize(lambda q: kernel_w(code, q, h))(np.where(inside, r, SUPPORT))
+        brute = ((ps.m / ps.rho)[None, :] * np.where(inside, w, 0.0)).sum(axis=1)
+        np.testing.assert_allclose(out[0], brute, rtol=1e-12, atol=0.0)
 
 
 def test_max_displacement2() -> None:

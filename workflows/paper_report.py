@@ -24,7 +24,6 @@ of a cube; a missing cube is reported as missing, not as a failure.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import math
 import subprocess
@@ -41,7 +40,7 @@ if str(REPO) not in sys.path:  # run as a script from a checkout
     sys.path.insert(0, str(REPO))
 
 from sphmpi.charts import _cube as cubes  # noqa: E402
-from sphmpi.charts.wall_pressure import Peak, find_peaks  # noqa: E402
+from sphmpi.charts.wall_pressure import Peak, case_history, find_peaks  # noqa: E402
 from sphmpi.config import ConfigError  # noqa: E402
 
 # ----------------------------------------------------------------------------- what to draw
@@ -303,34 +302,8 @@ def check_pressure_max_at_zero(src: Source, p_inf: float, resolution: int) -> Ve
 
 def wall_peaks(src: Source, standoff: float, p_inf: float, resolution: int) -> list[Peak]:
     """Peaks of a case's wall probe history (values in Pa, times in t/t_inf), from the
-    case's own samples (its ``timeseries.nc``), not the cube's common t/t_inf axis:
-    that axis spans the latest end of any case, so re-sampling on it moved the peaks
-    of a run whenever another case of the cube changed (5774 -> 5080 MPa, session 4).
-    Without the case directory (a cube on its own) the cube's history is used."""
-    c = src.cube
-    at = dict(standoff=standoff, p_inf=p_inf, resolution=resolution)
-    name = str(c["case_name"].sel(**at, method="nearest").values)
-    case_id = str(c["case_id"].sel(**at, method="nearest").values)
-    t_inf = float(c["collapse_time_reference"].sel(p_inf=p_inf, resolution=resolution,
-                                                    method="nearest"))
-    series = Path(src.path).parent / "cases" / f"{name}-{case_id}" / "timeseries.nc"
-    if not series.is_file():
-        return find_peaks(np.asarray(c["time"].values, dtype=float),
-                          np.asarray(c["wall_probe_pressure"].sel(**at, method="nearest")
-                                     .values, dtype=float))
-    return list(_series_peaks(str(series), t_inf))
-
-
-@functools.lru_cache(maxsize=None)
-def _series_peaks(series: str, t_inf: float) -> tuple[Peak, ...]:
-    """find_peaks of one timeseries.nc's wall probe pressure against t / t_inf (the
-    Fig 6 checks and table ask for the same cases: each file is read once)."""
-    import xarray as xr
-
-    with xr.open_dataset(series, engine="netcdf4") as ds:
-        t = np.asarray(ds["time"].values, dtype=float)
-        p = np.asarray(ds["wall_probe_pressure"].values, dtype=float)
-    return tuple(find_peaks(t / t_inf, p))
+    case's own samples when its directory is there (``case_history``)."""
+    return find_peaks(*case_history(src.cube, src.path, standoff, p_inf, resolution))
 
 
 def check_fig6(src: Source, p_inf: float = 5e7) -> list[Verdict]:

@@ -6,6 +6,8 @@ against time [us] (``--time-axis us``, default) or t/t_inf
 1.0, those the cube has) at one P_inf (default 50 MPa) and resolution
 (default the highest); one panel per variant. The separated pressure peaks
 found by :func:`find_peaks` are marked and numbered 1, 2, ... in time order.
+Each history is the case's own samples when its directory sits next to the
+cube (``cases/``, as the campaign runner leaves it), else the cube's.
 
 FILE.csv: the plotted histories (one row per sample); FILE.peaks.csv: the
 marked peaks.
@@ -24,9 +26,11 @@ probe that is only a few particles wide.
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -163,26 +167,57 @@ def pick_standoffs(cube_standoffs: Sequence[float], want: Sequence[float] | None
     return fig6 or have
 
 
+def case_history(cube, cube_path: str, standoff: float, p_inf: float, resolution: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(t / t_inf, wall probe pressure [Pa]) of one case of ``cube`` (one variant's
+    dataset): the case's own samples, from the ``timeseries.nc`` of its directory next
+    to the cube file ``cube_path`` (``cases/<name>-<id>/``), or, for a cube on its own,
+    the cube's history. The cube re-samples every history onto one t/t_inf axis whose
+    end is the latest of any case, so peaks found on it moved whenever another case of
+    the cube changed (5774 -> 5080 MPa for one unchanged run, session 4)."""
+    at = dict(standoff=standoff, p_inf=p_inf, resolution=resolution)
+    name = str(cube["case_name"].sel(**at, method="nearest").values)
+    case_id = str(cube["case_id"].sel(**at, method="nearest").values)
+    t_inf = float(cube["collapse_time_reference"].sel(p_inf=p_inf, resolution=resolution,
+                                                       method="nearest"))
+    series = Path(cube_path).parent / "cases" / f"{name}-{case_id}" / "timeseries.nc"
+    if series.is_file():
+        t, p = _read_probe_series(str(series))
+        return t / t_inf, p
+    return (np.asarray(cube["time"].values, dtype=float),
+            np.asarray(cube["wall_probe_pressure"].sel(**at, method="nearest").values,
+                       dtype=float))
+
+
+@functools.lru_cache(maxsize=None)
+def _read_probe_series(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(time [s], wall probe pressure [Pa]) of one timeseries.nc, read once."""
+    import xarray as xr
+
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return (np.asarray(ds["time"].values, dtype=float),
+                np.asarray(ds["wall_probe_pressure"].values, dtype=float))
+
+
 def histories(cube_path: str, variant: str | None = None, p_inf: float | None = None,
               resolution: int | None = None, standoffs: Sequence[float] | None = None,
               prominence: float = PROMINENCE, min_separation: float = MIN_SEPARATION
               ) -> tuple[list[tuple], list[tuple]]:
     """(history rows, peak rows) as :data:`HISTORY_HEADER` and :data:`PEAK_HEADER`.
 
-    Peaks are found on the t/t_inf axis; their times are also given in s.
+    Each case's own samples (:func:`case_history`); peaks are found on the t/t_inf
+    axis, and their times also given in s.
     """
     cube = open_cube(cube_path)
     p = pick_p_inf(cube, p_inf, prefer=FIG6_P_INF)
     r = pick_resolution(cube, resolution)
     gammas = pick_standoffs(cube["standoff"].values, standoffs)
-    tau_axis = np.asarray(cube["time"].values, dtype=float)
     hist: list[tuple] = []
     peaks: list[tuple] = []
     for vname, c in variants(cube, variant):
         t_inf = float(c["collapse_time_reference"].sel(p_inf=p, resolution=r))
         for g in gammas:
-            pr = np.asarray(c["wall_probe_pressure"].sel(standoff=g, p_inf=p, resolution=r,
-                                                          method="nearest").values, dtype=float)
+            tau_axis, pr = case_history(c, cube_path, g, p, r)
             for tau, val in zip(tau_axis, pr):
                 if math.isfinite(val):
                     hist.append((vname, p, r, g, float(tau), float(tau * t_inf), float(val)))

@@ -44,12 +44,16 @@ build into "motion cells" of side 2 r_l, each cell keeps the box
 [min, max] of its particles' displacement components, and the list is stale
 if, for a cell and itself or one of its eight neighbours, the largest
 component-wise difference of their boxes exceeds the skin in length, or if
-2 max_i |d_i| > r_l + skin (particles two or more motion cells apart were at
-least 2 r_l apart: only their absolute displacements can close that gap).
-Each rank tests the particles it holds; pairs of particles that no rank holds
-together were at least 2 r_l apart, so the second condition on every rank
-covers them. On the default collapse it rebuilds 40% less often than the usual
-test, with the same interacting pairs (benchmarks/NOTES.md, item 13).
+any particle moved more than the skin. That last bound does two things: pairs
+two or more motion cells apart were at least 2 r_l apart, and 2 skin < r_l +
+skin cannot close that gap (neither can it for pairs that no rank holds
+together, which were at least 2 r_l apart too); and every particle stays within
+the skin of its build position, so the cell grid of side >= r_l = support + skin
+still holds, in the 3 x 3 cells around any point, every particle within the
+support of it (``diagnostics.probes.interpolate_at_points`` relies on that;
+a first version bounded only 2 max |d| by r_l + skin and broke it). On the
+default collapse it rebuilds 35% less often than the usual test, with the same
+interacting pairs (benchmarks/NOTES.md, item 13).
 """
 
 from __future__ import annotations
@@ -514,7 +518,7 @@ def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float) -> bool:
     d2 = max_displacement2(ps.x, ps.y, ps.xb, ps.yb, n)
     if 4.0 * d2 <= skin * skin:
         return False  # the usual test passes: nothing can have come in
-    if 4.0 * d2 > (nlist.radius + skin) ** 2:
-        return True
+    if d2 > skin * skin:
+        return True  # far pairs, and the cell grid must still locate every particle
     return bool(_relative_motion_exceeds(ps.x, ps.y, ps.xb, ps.yb, n, nlist.motion_cell,
                                          nlist.motion_ncx, nlist.motion_ncy, skin))
