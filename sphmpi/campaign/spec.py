@@ -80,8 +80,8 @@ from sphmpi.config import (PRESETS, SECTIONS, Config, ConfigError, ParallelConfi
 from sphmpi.io import config_to_toml
 
 __all__ = ["AXES", "DEFAULT_VARIANT", "NO_WALL", "Campaign", "CampaignError", "Case",
-           "IGNORED_KEYS", "LEGACY_VALUES", "ORDER_ONLY_KEYS", "Variant", "identity_settings", "load_campaign",
-           "parse_campaign"]
+           "IGNORED_KEYS", "LEGACY_VALUES", "ORDER_ONLY_KEYS", "Variant", "identity_settings",
+           "load_campaign", "parse_campaign"]
 
 #: the matrix axes, in the order of the cube's dimensions
 AXES: tuple[str, ...] = ("standoff", "p_inf", "resolution")

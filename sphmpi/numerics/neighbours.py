@@ -314,6 +314,8 @@ class NeighbourList:
     motion_cell: np.ndarray
     motion_ncx: int
     motion_ncy: int
+    #: scratch (4, motion_ncx * motion_ncy) for the cells' displacement boxes [m]
+    motion_box: np.ndarray
 
     @property
     def n_pairs(self) -> int:
@@ -422,7 +424,7 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
     cell_of(ps.x, ps.y, n, motion.x0, motion.y0, motion.size, motion.ncx, motion.ncy,
             motion_cell)
     return NeighbourList(pair_start, pair_j, grid, radius, motion_cell, motion.ncx,
-                         motion.ncy)
+                         motion.ncy, np.empty((4, motion.ncx * motion.ncy)))
 
 
 @njit(cache=True, inline="always")
@@ -467,15 +469,18 @@ def max_displacement2(x: np.ndarray, y: np.ndarray, xb: np.ndarray, yb: np.ndarr
 
 
 @njit(cache=True, error_model="numpy")
-def _relative_motion_exceeds(x, y, xb, yb, n, cell, ncx, ncy, skin):
+def _relative_motion_exceeds(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
     """True if two held particles in the same or adjacent motion cells may have
     displacements that differ by more than ``skin`` [m] (from each cell's box of
-    displacement components)."""
-    ncell = ncx * ncy
-    lo_x = np.full(ncell, np.inf)
-    hi_x = np.full(ncell, -np.inf)
-    lo_y = np.full(ncell, np.inf)
-    hi_y = np.full(ncell, -np.inf)
+    displacement components, kept in ``box``, shape (4, ncx * ncy): no allocation)."""
+    lo_x = box[0]
+    hi_x = box[1]
+    lo_y = box[2]
+    hi_y = box[3]
+    lo_x[:] = np.inf
+    hi_x[:] = -np.inf
+    lo_y[:] = np.inf
+    hi_y[:] = -np.inf
     for i in range(n):
         c = cell[i]
         dx = x[i] - xb[i]
@@ -521,4 +526,5 @@ def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float) -> bool:
     if d2 > skin * skin:
         return True  # far pairs, and the cell grid must still locate every particle
     return bool(_relative_motion_exceeds(ps.x, ps.y, ps.xb, ps.yb, n, nlist.motion_cell,
-                                         nlist.motion_ncx, nlist.motion_ncy, skin))
+                                         nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
+                                         skin))
