@@ -44,7 +44,6 @@ from sphmpi import __version__
 from sphmpi.config import Config
 from sphmpi.diagnostics.collapse import collapse_time, run_results
 from sphmpi.diagnostics.probes import (VOID_PHI, ProbeGrids, interpolate_at_points,
-                                       interpolate_near_slab,
                                        liquid_statistics, make_probe_grids,
                                        mean_probe_pressure)
 from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time
@@ -176,6 +175,7 @@ class Simulation:
         self._diag_y = np.concatenate([g.void_y, g.probe_y])
         self._diag_cap = np.concatenate([np.full(len(g.void_x), VOID_PHI),
                                          np.full(len(g.probe_x), np.inf)])
+        self._probe_cap = np.full(len(g.probe_x), np.inf)
         #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
         #: they stray up to the skin out of it (numerics.neighbours.list_is_stale)
         self._reach = self.geo.support + self.geo.skin
@@ -503,42 +503,36 @@ class Simulation:
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """phi, liquid Shepard weight and weighted pressure at points [m] (all ranks);
         ``phi_cap`` as in :func:`interpolate_at_points`."""
-        ps, geo, grid, dom = self.ps, self.geo, self.nlist.grid, self.domain
-        # each rank adds the share of its owned particles (and their mirror images)
-        # at the points they reach; one sum over ranks completes them (no density
-        # exchange to the ghosts, one collective per call)
-        near = np.nonzero(dom.near(pts_x, pts_y, self._reach))[0]
-        share = np.zeros((3, len(near)))
-        interpolate_at_points(pts_x[near], pts_y[near], ps.x, ps.y, ps.m, ps.rho, ps.kind,
-                              dom.image_of, grid.cell_start, grid.cell_index, grid.x0, grid.y0,
-                              grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
-                              geo.support, self.cfg.sph.rho0, self.b, phi_cap[near],
-                              share[0], share[1], share[2])
-        if len(near) < len(pts_x):  # onto all the points, for the sum over ranks
-            whole = np.zeros((3, len(pts_x)))
-            whole[:, near] = share
-            share = whole
-        phi, wsum, pw = dom.sum(share)
+        share = np.zeros((3, len(pts_x)))
+        self._interpolation_share(pts_x, pts_y, phi_cap, share)
+        phi, wsum, pw = self.domain.sum(share)
         return phi, wsum, pw
+
+    def _interpolation_share(self, pts_x: np.ndarray, pts_y: np.ndarray,
+                             phi_cap: np.ndarray, share: np.ndarray) -> None:
+        """Add this rank's share of (phi, wsum, pw) at the points [m] into ``share``
+        (3, n_points): its owned particles and their mirror images, at the points they
+        reach; the sum over ranks completes them (no density exchange to the ghosts)."""
+        ps, geo, grid, dom = self.ps, self.geo, self.nlist.grid, self.domain
+        lo, hi = dom.reach(self._reach)
+        interpolate_at_points(pts_x, pts_y, ps.x, ps.y, ps.m, ps.rho, ps.kind, dom.image_of,
+                              grid.cell_start, grid.cell_index, grid.x0, grid.y0, grid.size,
+                              grid.ncx, grid.ncy, geo.kernel_code, geo.h, geo.support,
+                              self.cfg.sph.rho0, self.b, phi_cap, share[0], share[1], share[2],
+                              lo, hi, dom.axis == "x")
 
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the
         collapse last only a few steps. Each step adds this rank's share into a row of
-        a buffer (one jitted call, nothing allocated); :meth:`_flush_probe` sums the
+        a buffer (one jitted call, nothing allocated but the slab bounds); :meth:`_flush_probe` sums the
         rows over ranks and updates the peak at the next output step: one collective
         per output step instead of one per step."""
         t0 = wallclock.perf_counter()
-        ps, geo, grid, dom, g = self.ps, self.geo, self.nlist.grid, self.domain, self.grids
         if len(self._probe_times) == len(self._probe_buffer):
             self._flush_probe()  # guard: record() flushes at least every output.every steps
         row = self._probe_buffer[len(self._probe_times)]
         row.fill(0.0)
-        lo, hi = dom.reach(self._reach)
-        interpolate_near_slab(g.probe_x, g.probe_y, lo, hi, dom.axis == "x", ps.x, ps.y, ps.m,
-                              ps.rho, ps.kind, dom.image_of, grid.cell_start, grid.cell_index,
-                              grid.x0, grid.y0, grid.size, grid.ncx, grid.ncy,
-                              geo.kernel_code, geo.h, geo.support, self.cfg.sph.rho0, self.b,
-                              row[0], row[1], row[2])
+        self._interpolation_share(self.grids.probe_x, self.grids.probe_y, self._probe_cap, row)
         self._probe_times.append(self.state.time)
         self.phase_seconds["probe"] += wallclock.perf_counter() - t0
 

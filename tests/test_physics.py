@@ -24,7 +24,8 @@ from sphmpi.numerics.rates import compute_rates, update_eos
 from sphmpi.physics.eos import (tait_b, tait_density, tait_pressure, tait_sound_speed)
 from sphmpi.physics.kernels import lattice_gradient_factor
 from sphmpi.physics.kernels import (KERNEL_CODES, SUPPORT_FACTOR, kernel_dwdr_over_r,
-                                    kernel_w, support_radius)
+                                    kernel_value_constants, kernel_w, kernel_w_pre,
+                                    support_radius)
 from sphmpi.physics.viscosity import monaghan_pi
 from sphmpi.scene.geometry import build_particles
 
@@ -83,6 +84,21 @@ def test_kernel_compact_support_and_shape(name: str) -> None:
     assert np.all(f < 0)  # positive pressure always pushes a pair apart
     # (dW/dr)/r is finite at r = 0 and continuous there
     assert _f(name, 1e-9 * h, h) == pytest.approx(f0, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", KERNELS)
+def test_kernel_value_with_hoisted_constants_is_kernel_w(name: str) -> None:
+    """kernel_w_pre (1/h and the normalisation computed once, for the probes) is
+    kernel_w up to round-off, inside the support and beyond it."""
+    h = 1.3e-5
+    code = KERNEL_CODES[name]
+    inv_h, cw = kernel_value_constants(code, h)
+    r = np.linspace(0.0, 1.1, 557) * SUPPORT_FACTOR[name] * h
+    pre = np.array([kernel_w_pre(code, ri, inv_h, cw) for ri in r])
+    ref = np.array([kernel_w(code, ri, h) for ri in r])
+    # round-off near the edge of the support is relative to W(0), not to W there
+    np.testing.assert_allclose(pre, ref, rtol=1e-13, atol=1e-14 * ref.max())
+    assert np.count_nonzero(ref) > 400 and np.all(pre[ref == 0.0] == 0.0)
 
 
 @pytest.mark.parametrize("name", KERNELS)

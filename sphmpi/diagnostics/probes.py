@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from sphmpi.physics.eos import tait_pressure
-from sphmpi.physics.kernels import kernel_w
+from sphmpi.physics.kernels import kernel_value_constants, kernel_w_pre
 from sphmpi.scene.geometry import SceneGeometry
 from sphmpi.scene.particles import LIQUID
 
@@ -88,47 +88,10 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
     )
 
 
-@njit(cache=True, inline="always")
-def _interpolate_point(px, py, x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0,
-                       size, ncx, ncy, kernel_code, h, s2, rho0, b, cap):
-    """(phi, wsum, pw) at the point (px, py): see :func:`interpolate_at_points`."""
-    cx = int((px - x0) / size)
-    cy = int((py - y0) / size)
-    a_phi = 0.0
-    a_w = 0.0
-    a_pw = 0.0
-    for ny in range(max(cy - 1, 0), min(cy + 2, ncy)):
-        if a_phi >= cap:
-            break
-        for nx in range(max(cx - 1, 0), min(cx + 2, ncx)):
-            if a_phi >= cap:
-                break
-            c = ny * ncx + nx
-            for s in range(cell_start[c], cell_start[c + 1]):
-                j = cell_index[s]
-                src = image_of[j]
-                if src < 0:
-                    continue
-                dx = px - x[j]
-                dy = py - y[j]
-                r2 = dx * dx + dy * dy
-                if r2 >= s2:
-                    continue
-                rho_j = rho[src]
-                vw = m[j] / rho_j * kernel_w(kernel_code, math.sqrt(r2), h)
-                a_phi += vw
-                if kind[j] == LIQUID:
-                    a_w += vw
-                    a_pw += vw * tait_pressure(rho_j, rho0, b)
-                if a_phi >= cap:
-                    break
-    return a_phi, a_w, a_pw
-
-
 @njit(cache=True)
 def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0,
                           y0, size, ncx, ncy, kernel_code, h, support, rho0, b, phi_cap,
-                          phi, wsum_liquid, pw_liquid):
+                          phi, wsum_liquid, pw_liquid, lo=-np.inf, hi=np.inf, along_x=True):
     """Per sample point: phi = sum (m/rho) W over all particles, and over the
     liquid only the Shepard sums wsum = sum (m/rho) W and pw = sum (m/rho) P W.
 
@@ -143,33 +106,49 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
     below it is summed in full, bit for bit. The void test phi < 0.5 needs no more,
     and skips about half the work in the liquid; wsum and pw of such a point are
     then partial (meaningless).
+
+    Only the points whose x (``along_x``) or y coordinate [m] lies in [lo, hi) are
+    summed, those that a rank's particles reach; the others are left as they are.
     """
     s2 = support * support
+    inv_h, cw = kernel_value_constants(kernel_code, h)
     for g in range(len(gx)):
-        a_phi, a_w, a_pw = _interpolate_point(
-            gx[g], gy[g], x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0, size,
-            ncx, ncy, kernel_code, h, s2, rho0, b, phi_cap[g])
-        phi[g] += a_phi
-        wsum_liquid[g] += a_w
-        pw_liquid[g] += a_pw
-
-
-@njit(cache=True)
-def interpolate_near_slab(gx, gy, lo, hi, along_x, x, y, m, rho, kind, image_of, cell_start,
-                          cell_index, x0, y0, size, ncx, ncy, kernel_code, h, support, rho0,
-                          b, phi, wsum_liquid, pw_liquid):
-    """:func:`interpolate_at_points` (uncapped) at the points whose x (``along_x``)
-    or y coordinate [m] lies in [lo, hi): those a rank's particles reach; the
-    others are left as they are. One call, no temporary arrays: the wall probe's
-    per-step path."""
-    s2 = support * support
-    for g in range(len(gx)):
-        c = gx[g] if along_x else gy[g]
-        if c < lo or c >= hi:
+        px = gx[g]
+        py = gy[g]
+        c_axis = px if along_x else py
+        if c_axis < lo or c_axis >= hi:
             continue
-        a_phi, a_w, a_pw = _interpolate_point(
-            gx[g], gy[g], x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0, size,
-            ncx, ncy, kernel_code, h, s2, rho0, b, np.inf)
+        cx = int((px - x0) / size)
+        cy = int((py - y0) / size)
+        a_phi = 0.0
+        a_w = 0.0
+        a_pw = 0.0
+        cap = phi_cap[g]
+        for ny in range(max(cy - 1, 0), min(cy + 2, ncy)):
+            if a_phi >= cap:
+                break
+            for nx in range(max(cx - 1, 0), min(cx + 2, ncx)):
+                if a_phi >= cap:
+                    break
+                c = ny * ncx + nx
+                for s in range(cell_start[c], cell_start[c + 1]):
+                    j = cell_index[s]
+                    src = image_of[j]
+                    if src < 0:
+                        continue
+                    dx = px - x[j]
+                    dy = py - y[j]
+                    r2 = dx * dx + dy * dy
+                    if r2 >= s2:
+                        continue
+                    rho_j = rho[src]
+                    vw = m[j] / rho_j * kernel_w_pre(kernel_code, math.sqrt(r2), inv_h, cw)
+                    a_phi += vw
+                    if kind[j] == LIQUID:
+                        a_w += vw
+                        a_pw += vw * tait_pressure(rho_j, rho0, b)
+                    if a_phi >= cap:
+                        break
         phi[g] += a_phi
         wsum_liquid[g] += a_w
         pw_liquid[g] += a_pw

@@ -17,7 +17,8 @@ compiled pair loop serves every kernel; the branch is perfectly predictable
 no faster). The pair loop uses ``kernel_gradient_constants`` /
 ``kernel_dwdr_over_r_pre``: the same (dW/dr)/r with 1/h and the normalisation
 hoisted out of the loop, so that a pair costs one multiplication instead of the
-division q = r/h.
+division q = r/h; the interpolation at sample points (void grid, wall probe)
+uses ``kernel_value_constants`` / ``kernel_w_pre`` for W the same way.
 """
 
 from __future__ import annotations
@@ -159,3 +160,41 @@ def kernel_dwdr_over_r_pre(code: int, r: float, inv_h: float, cf: float) -> floa
             return 0.0
         s = 1.0 - 0.5 * q
         return cf * s * s * s
+
+
+@njit(cache=True)
+def kernel_value_constants(code: int, h: float) -> tuple[float, float]:
+    """(1/h [1/m], cw [1/m^2]) for ``kernel_w_pre``: the normalisation
+    cw = 5/(pi h^2) (Lucy), 10/(7 pi h^2) (cubic spline), 7/(4 pi h^2) (Wendland C2)."""
+    h2 = h * h
+    if code == LUCY:
+        cw = 5.0 / (math.pi * h2)
+    elif code == CUBIC_SPLINE:
+        cw = 10.0 / (7.0 * math.pi * h2)
+    else:
+        cw = 7.0 / (4.0 * math.pi * h2)
+    return 1.0 / h, cw
+
+
+@njit(cache=True, inline="always")
+def kernel_w_pre(code: int, r: float, inv_h: float, cw: float) -> float:
+    """W(r, h) [1/m^2] as ``kernel_w``, with (inv_h, cw) from ``kernel_value_constants``
+    (q = r inv_h: no division); equal to ``kernel_w`` up to round-off."""
+    q = r * inv_h
+    if code == LUCY:
+        if q >= 1.0:
+            return 0.0
+        s = 1.0 - q
+        return cw * (1.0 + 3.0 * q) * s * s * s
+    elif code == CUBIC_SPLINE:
+        if q < 1.0:
+            return cw * (1.0 - 1.5 * q * q + 0.75 * q * q * q)
+        if q < 2.0:
+            s = 2.0 - q
+            return cw * 0.25 * s * s * s
+        return 0.0
+    else:
+        if q >= 2.0:
+            return 0.0
+        s = 1.0 - 0.5 * q
+        return cw * s * s * s * s * (2.0 * q + 1.0)
