@@ -192,13 +192,6 @@ class SlabDomain:
         support ``width``."""
         return float(self.cuts[self.rank] - width), float(self.cuts[self.rank + 1] + width)
 
-    def near(self, x: np.ndarray, y: np.ndarray, width: float) -> np.ndarray:
-        """Boolean mask of the points (x, y) [m] within ``width`` [m] of this rank's slab
-        (see :meth:`reach`)."""
-        c = x if self.axis == "x" else y
-        lo, hi = self.reach(width)
-        return (c >= lo) & (c < hi)
-
     def _owner(self, coord: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.cuts, coord, side="right") - 1
 
