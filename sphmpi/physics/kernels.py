@@ -179,7 +179,10 @@ def kernel_value_constants(code: int, h: float) -> tuple[float, float]:
 @njit(cache=True, inline="always")
 def kernel_w_pre(code: int, r: float, inv_h: float, cw: float) -> float:
     """W(r, h) [1/m^2] as ``kernel_w``, with (inv_h, cw) from ``kernel_value_constants``
-    (q = r inv_h: no division); equal to ``kernel_w`` up to round-off."""
+    (q = r inv_h: no division); equal to ``kernel_w`` up to round-off. Not exactly 0
+    at r = kappa h (q may round below the edge), so callers test r < kappa h first, as
+    the pair loop does for ``kernel_dwdr_over_r_pre``; ``kernel_w`` keeps the exact
+    edge and is the reference."""
     q = r * inv_h
     if code == LUCY:
         if q >= 1.0:
