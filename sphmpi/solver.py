@@ -524,7 +524,7 @@ class Simulation:
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the
         collapse last only a few steps. Each step adds this rank's share into a row of
-        a buffer (one jitted call, nothing allocated but the slab bounds); :meth:`_flush_probe` sums the
+        a buffer (one jitted call, no arrays allocated); :meth:`_flush_probe` sums the
         rows over ranks and updates the peak at the next output step: one collective
         per output step instead of one per step."""
         t0 = wallclock.perf_counter()

@@ -200,10 +200,14 @@ def _pid_pairs(ps, nl) -> set[tuple[int, int]]:
 def test_stale_test_never_misses_a_pair() -> None:
     """list_is_stale False => every interacting pair within the support at the moved
     positions is in the old list. Motions: a translation, a rotation and a strain
-    about a random point (the collapse's coherent moves), plus noise; many of them
-    fail the usual test 2 max |d| <= skin, so the sharper test is exercised."""
+    about a random point (the collapse's coherent moves), plus noise, and in every
+    other trial a local sink (particles on either side of a point move towards it by
+    up to 0.9 skin: pairs there approach by more than the skin, which only the
+    relative test catches). Many trials fail the usual test 2 max |d| <= skin, so the
+    sharper test is exercised, and some are stale for the relative test alone."""
     rng = np.random.default_rng(11)
     kept_beyond_usual = 0
+    stale_by_relative_test = 0
     for trial in range(120):
         ps = _cloud(100 + trial, 600, 80, kinds=(LIQUID, WALL, FARFIELD))
         nl = build_neighbour_list(ps, SUPPORT, SKIN)
@@ -217,13 +221,21 @@ def test_stale_test_never_misses_a_pair() -> None:
                                                                            size=ps.n_total)
         ps.y += shift[1] + grad[1, 0] * rx + grad[1, 1] * ry + rng.normal(scale=noise + 1e-30,
                                                                            size=ps.n_total)
+        if trial % 2:
+            sx, sy = ps.xb[trial] - ps.xb, ps.yb[trial] - ps.yb  # towards particle `trial`
+            dist = np.hypot(sx, sy) + 1e-30
+            pull = 0.9 * SKIN * np.tanh(dist / (0.1 * SUPPORT)) * np.exp(-(dist / SUPPORT)**2)
+            ps.x, ps.y = ps.xb + pull * sx / dist, ps.yb + pull * sy / dist
         if list_is_stale(ps, nl, SKIN):
+            if max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) <= SKIN**2:
+                stale_by_relative_test += 1
             continue
         now = _brute_force_pairs(ps.x, ps.y, ps.kind, ps.pid, ps.n_local, SUPPORT)
         assert now <= old, f"trial {trial}: {len(now - old)} pairs missed"
         if 4.0 * max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) > SKIN**2:
             kept_beyond_usual += 1
-    assert kept_beyond_usual >= 8, kept_beyond_usual
+    assert kept_beyond_usual >= 4, kept_beyond_usual
+    assert stale_by_relative_test >= 20, stale_by_relative_test
 
 
 def test_stale_test_on_translation_and_approach() -> None:
