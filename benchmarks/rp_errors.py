@@ -31,6 +31,9 @@ VARIANTS: dict[str, list[str]] = {
     "predictor_cfl0.25": ["--set", "time.integrator=predictor", "--set", "time.cfl=0.25"],
     "predictor_cfl0.5": ["--set", "time.integrator=predictor", "--set", "time.cfl=0.5"],
     "symplectic_cfl1": ["--set", "time.cfl=1.0"],
+    # two resolution levels: twice the spacing beyond 2 R0 / 1.5 R0 (scene.fine_radius)
+    "fine_radius2": ["--set", "scene.fine_radius=2.0"],
+    "fine_radius1.5": ["--set", "scene.fine_radius=1.5"],
     "paper": ["--preset", "paper"],
     "paper_Rs10": ["--preset", "paper", "--set", "scene.liquid_radius=10"],
     "wendland_no_correction": ["--set", "sph.gradient_correction=none"],

@@ -68,6 +68,9 @@ class SceneConfig:
     liquid_radius: float = 5.0
     boundary: str = "pressure"
     symmetry: str = "auto"
+    #: radius [R0] of the fully resolved region; beyond it the liquid, the far-field
+    #: ring and the wall have twice the spacing (scene.geometry); "none": dL everywhere
+    fine_radius: float | str = "none"
 
 
 @dataclass(frozen=True)
@@ -214,6 +217,11 @@ OPTIONS: dict[str, dict[str, Option]] = {
         "symmetry": Option(
             "", f"must be one of {', '.join(SYMMETRIES)} (auto: quarter without a wall, "
             "else half)", lambda v: v in SYMMETRIES),
+        "fine_radius": Option(
+            "R0", 'must be "none" (full resolution everywhere) or a radius in (1.2, 50] '
+            "cavity radii (beyond it particles have twice the spacing)",
+            lambda v: v == "none" or (_pos(v) and 1.2 < v <= 50),
+            "it is in units of the cavity radius R0, e.g. 2.0"),
     },
     "sph": {
         "kernel": Option("", f"must be one of {', '.join(KERNELS)}", lambda v: v in KERNELS),
@@ -418,6 +426,15 @@ def _check_consistency(cfg: Config) -> None:
         raise ConfigError("scene.symmetry = 'quarter' needs the free collapse (standoff = "
                           "\"none\"): a wall breaks the up-down symmetry; use 'half'")
     support = cfg.sph.h_over_dl * (1.0 if cfg.sph.kernel == "lucy" else 2.0)
+    if s.fine_radius != "none":
+        if float(s.fine_radius) >= s.liquid_radius:
+            raise ConfigError(f"scene.fine_radius = {s.fine_radius} is not inside the liquid "
+                              f"(liquid_radius = {s.liquid_radius} R0): use a smaller one, or "
+                              '"none" for full resolution everywhere')
+        if cfg.sph.wall == "adami":
+            raise ConfigError("scene.fine_radius does not work with sph.wall = 'adami' (its "
+                              "wall extrapolation assumes one smoothing length); use "
+                              "sph.wall = 'dynamic' or scene.fine_radius = \"none\"")
     if support <= 1.0:
         # no lattice neighbour lies strictly inside the support: no forces at all
         raise ConfigError(f"sph.h_over_dl = {cfg.sph.h_over_dl} with kernel {cfg.sph.kernel}: "

@@ -75,7 +75,7 @@ SERIES = ("time", "step", "dt", "void_area", "equivalent_radius", "max_speed", "
 #: per-particle arrays a checkpoint holds: the state, plus the positions at the
 #: last neighbour build (so a resume rebuilds exactly the same list and halo)
 CHECKPOINT_FIELDS = ("x", "y", "vx", "vy", "rho", "m", "ax", "ay", "drho", "kind", "pid",
-                     "xb", "yb")
+                     "level", "xb", "yb")
 #: a file of this name in output.dir stops the run with a checkpoint
 STOP_FILE = "STOP"
 
@@ -163,7 +163,7 @@ class Simulation:
         self.geo = scene_geometry(cfg)
         ensure_mpi()
         self.domain = SlabDomain(comm if comm is not None else MPI.COMM_WORLD,
-                                 cfg.parallel.axis, self.geo.support + self.geo.skin,
+                                 cfg.parallel.axis, self.geo.max_support + self.geo.skin,
                                  cfg.parallel.rebalance_threshold, cfg.mirror_planes)
         self.b = tait_b(cfg.sph.rho0, cfg.sph.c0)
         self.grad_scale = (1.0 / lattice_gradient_factor(cfg.sph.kernel, cfg.sph.h_over_dl)
@@ -178,7 +178,7 @@ class Simulation:
         self._probe_cap = np.full(len(g.probe_x), np.inf)
         #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
         #: they stray up to the skin out of it (numerics.neighbours.list_is_stale)
-        self._reach = self.geo.support + self.geo.skin
+        self._reach = self.geo.max_support + self.geo.skin
         #: wall probe samples not yet summed over ranks (track_peak, _flush_probe):
         #: their times [s] and this rank's (phi, wsum, pw) rows, shape (>= k, 3, n_points)
         self._probe_times: list[float] = []
@@ -274,7 +274,8 @@ class Simulation:
             x_now, y_now = ps.x.copy(), ps.y.copy()
             ps.x[:], ps.y[:] = ps.xb, ps.yb  # the halo and the list as they were built
             dom.build_halo(ps)
-            self.nlist = build_neighbour_list(ps, self.geo.support, self.geo.skin, sort=False)
+            self.nlist = build_neighbour_list(ps, self.geo.support, self.geo.skin, sort=False,
+                                              refined=self.geo.refined)
             ps.x[: ps.n_local], ps.y[: ps.n_local] = x_now, y_now
             dom.exchange_ghosts(ps)
         else:
@@ -293,7 +294,7 @@ class Simulation:
                       geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
                       self.grad_scale, sph.delta * geo.h * sph.c0,
                       ps.kind if self.wall is not None else None,  # adami: free-slip
-                      continuity, momentum)
+                      continuity, momentum, ps.level if geo.refined else None)
 
     def _evaluate_rates(self) -> None:
         """EOS (and the Adami wall), then the momentum equation, and with the predictor
@@ -325,9 +326,9 @@ class Simulation:
         dom.rebalance_if_needed(ps, None if old is None else particle_work(
             old.pair_start, ps.n_local, PARTICLE_WORK_IN_PAIRS))
         dom.migrate(ps)
-        sort_owned_by_cell(ps, geo.support + geo.skin)
+        sort_owned_by_cell(ps, geo.max_support + geo.skin)
         dom.build_halo(ps)
-        return build_neighbour_list(ps, geo.support, geo.skin, sort=False)
+        return build_neighbour_list(ps, geo.support, geo.skin, sort=False, refined=geo.refined)
 
     def _locate_ring(self) -> None:
         """Inner radius [m] of the far-field ring, which moves inward with the
@@ -404,7 +405,7 @@ class Simulation:
         self._locate_ring()
         r_out = min(self.ring_inner_radius, geo.liquid_radius)
         num, den = sink_fit_sums(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local,
-                                 r_out - geo.support, r_out, geo.image_y, geo.has_wall)
+                                 r_out - geo.max_support, r_out, geo.image_y, geo.has_wall)
         num, den = self.domain.sum(np.array([num, den]))
         q = num / den if den > 0 else 0.0
         set_farfield_velocity(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local, q,
@@ -519,7 +520,7 @@ class Simulation:
                               grid.cell_start, grid.cell_index, grid.x0, grid.y0, grid.size,
                               grid.ncx, grid.ncy, geo.kernel_code, geo.h, geo.support,
                               self.cfg.sph.rho0, self.b, phi_cap, share[0], share[1], share[2],
-                              lo, hi, dom.axis == "x")
+                              lo, hi, dom.axis == "x", ps.level if geo.refined else None)
 
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the

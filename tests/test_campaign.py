@@ -262,6 +262,8 @@ def _expected_id(layers: dict) -> str:
     for section, key in (("output", "dir"), ("output", "progress_seconds"),
                          ("output", "checkpoint_every")):
         cfg[section].pop(key)
+    if cfg["scene"]["fine_radius"] == "none":  # a key added later, absent at its legacy value
+        cfg["scene"].pop("fine_radius")
     text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:10]
 

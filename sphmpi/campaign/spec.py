@@ -97,8 +97,10 @@ IGNORED_KEYS: frozenset[tuple[str, str]] = frozenset({("output", "dir"),
 #: keys added after campaigns had been run, with the value that reproduces the runs made
 #: before the key existed: at that value a key is left out of a case's identity, so those
 #: cases keep their ids and stay valid (time.integrator = "predictor" is the integrator
-#: every run used before the symplectic one)
-LEGACY_VALUES: dict[tuple[str, str], Any] = {("time", "integrator"): "predictor"}
+#: every run used before the symplectic one; scene.fine_radius = "none" is the uniform
+#: resolution of every run before the key)
+LEGACY_VALUES: dict[tuple[str, str], Any] = {("time", "integrator"): "predictor",
+                                             ("scene", "fine_radius"): "none"}
 
 #: keys that change only the order in which the sums of a step are taken (when lists
 #: are rebuilt and particles re-sorted, which rank holds which particle), never which

@@ -91,7 +91,8 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
 @njit(cache=True)
 def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0,
                           y0, size, ncx, ncy, kernel_code, h, support, rho0, b, phi_cap,
-                          phi, wsum_liquid, pw_liquid, lo=-np.inf, hi=np.inf, along_x=True):
+                          phi, wsum_liquid, pw_liquid, lo=-np.inf, hi=np.inf, along_x=True,
+                          level=None):
     """Per sample point: phi = sum (m/rho) W over all particles, and over the
     liquid only the Shepard sums wsum = sum (m/rho) W and pw = sum (m/rho) P W.
 
@@ -109,9 +110,17 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
 
     Only the points whose x (``along_x``) or y coordinate [m] lies in [lo, hi) are
     summed, those that a rank's particles reach; the others are left as they are.
+
+    With ``level`` (the particles' resolution levels; None: one level) particle j
+    enters with its own smoothing length h 2^level[j] and support (``h``,
+    ``support``: level 0's); the cell side must then be >= the coarse support.
     """
     s2 = support * support
     inv_h, cw = kernel_value_constants(kernel_code, h)
+    inv_h1, cw1 = kernel_value_constants(kernel_code, 2.0 * h)
+    s2_l = (s2, 4.0 * s2)
+    inv_h_l = (inv_h, inv_h1)
+    cw_l = (cw, cw1)
     for g in range(len(gx)):
         px = gx[g]
         py = gy[g]
@@ -139,10 +148,17 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
                     dx = px - x[j]
                     dy = py - y[j]
                     r2 = dx * dx + dy * dy
-                    if r2 >= s2:
-                        continue
+                    if level is None:
+                        if r2 >= s2:
+                            continue
+                        w = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h, cw)
+                    else:
+                        lj = level[j]
+                        if r2 >= s2_l[lj]:
+                            continue
+                        w = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h_l[lj], cw_l[lj])
                     rho_j = rho[src]
-                    vw = m[j] / rho_j * kernel_w_pre(kernel_code, math.sqrt(r2), inv_h, cw)
+                    vw = m[j] / rho_j * w
                     a_phi += vw
                     if kind[j] == LIQUID:
                         a_w += vw

@@ -64,6 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from sphmpi.physics.kernels import PAIR_CLASS_SCALE
 from sphmpi.scene import particles as _particles
 from sphmpi.scene.particles import LIQUID, ParticleSet
 
@@ -205,16 +206,25 @@ def _candidate_bound(cells, n_local, ostart, gstart, ncx, ncy) -> int:
 
 
 @njit(cache=True, inline="always")
-def _keep(xi, yi, liquid_i, j, x, y, kind, r2max):
-    """Candidate j goes in the list: r^2 < r2max and not a boundary-boundary pair."""
+def _keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi, r2max_t):
+    """Candidate j goes in the list: r^2 < r2max and not a boundary-boundary pair.
+    With ``level`` (not None) r2max is that of the pair class: r2max_t[lvi + level[j]]."""
     ddx = xi - x[j]
     ddy = yi - y[j]
+    if level is not None:
+        r2max = r2max_t[lvi + level[j]]
     return (ddx * ddx + ddy * ddy < r2max) & (liquid_i | (kind[j] == LIQUID))
+
+
+def list_radii(support: float, skin: float) -> tuple[float, float, float]:
+    """List radius [m] of the pair classes t = 0, 1, 2 (physics.kernels): the pair's
+    support plus the skin."""
+    return tuple(support * c + skin for c in PAIR_CLASS_SCALE)  # type: ignore[return-value]
 
 
 @njit(cache=True, error_model="numpy")
 def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, gindex, ncx, ncy,
-                      radius, pair_start, pair_j) -> int:
+                      radius, pair_start, pair_j, level=None, radius_t=(0.0, 0.0, 0.0)) -> int:
     """Fill the half list when the owned particles are sorted by cell; returns its length.
 
     Owned i in cell c: owned j in [i+1, ostart[c+2]) and
@@ -223,9 +233,13 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
     empty margin column on the right (make_grid), so cx+1 and the row above exist;
     a particle rounded into column 0 reads the empty last column of the row as its
     left neighbour. pair_j must hold ``_candidate_bound`` entries (every candidate
-    is written, and kept by advancing k by 1 if accepted: no branch).
+    is written, and kept by advancing k by 1 if accepted: no branch). With
+    ``level`` the radius is that of each pair's class, ``radius_t`` (list_radii),
+    and ``radius`` (the cell side) must be the largest.
     """
     r2max = radius * radius
+    r2max_t = (radius_t[0] ** 2, radius_t[1] ** 2, radius_t[2] ** 2)
+    lvi = 0
     k = 0
     for i in range(n_local):
         pair_start[i] = k
@@ -233,13 +247,17 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
         xi = x[i]
         yi = y[i]
         liquid_i = kind[i] == LIQUID
+        if level is not None:
+            lvi = level[i]
         # owned, same row (rest of own cell and the cell to the right), then row above
         for j in range(i + 1, ostart[c + 2]):
             pair_j[k] = j
-            k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max))
+            k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
+                                    r2max_t))
         for j in range(ostart[c + ncx - 1], ostart[c + ncx + 2]):
             pair_j[k] = j
-            k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max))
+            k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
+                                    r2max_t))
         # ghosts of the nine cells
         if n_total > n_local:
             cy = c // ncx
@@ -251,7 +269,8 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
                 for s in range(gstart[max(c0 - 1, 0)], gstart[c0 + 2]):
                     j = gindex[s]
                     pair_j[k] = j
-                    k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max))
+                    k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
+                                    r2max_t))
     for i in range(n_local, n_total + 1):
         pair_start[i] = k
     return k
@@ -259,9 +278,12 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
 
 @njit(cache=True)
 def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radius,
-               pair_start, pair_j, fill):
-    """Count (fill=False) or fill (fill=True) the half pair list (any storage order)."""
+               pair_start, pair_j, fill, level=None, radius_t=(0.0, 0.0, 0.0)):
+    """Count (fill=False) or fill (fill=True) the half pair list (any storage order);
+    ``level`` and ``radius_t`` as in ``_half_list_sorted``."""
     r2max = radius * radius
+    r2max_t = (radius_t[0] ** 2, radius_t[1] ** 2, radius_t[2] ** 2)
+    lvi = 0
     k = 0
     for i in range(n_total):
         if fill:
@@ -273,6 +295,8 @@ def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radi
         yi = y[i]
         ghost_i = i >= n_local
         boundary_i = kind[i] != LIQUID
+        if level is not None:
+            lvi = level[i]
         for dy in range(-1, 2):
             ny = cy + dy
             if ny < 0 or ny >= ncy:
@@ -292,7 +316,8 @@ def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radi
                         continue
                     ddx = xi - x[j]
                     ddy = yi - y[j]
-                    if ddx * ddx + ddy * ddy < r2max:
+                    r2m = r2max if level is None else r2max_t[lvi + level[j]]
+                    if ddx * ddx + ddy * ddy < r2m:
                         if fill:
                             pair_j[k] = j
                         k += 1
@@ -382,15 +407,19 @@ def sort_owned_by_cell(ps: ParticleSet, radius: float) -> np.ndarray:
 
 
 def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
-                         sort: bool = True) -> NeighbourList:
+                         sort: bool = True, refined: bool = False) -> NeighbourList:
     """Sort owned particles by cell (if ``sort``), index cells, build the half list.
 
     ``support`` [m] is the kernel support kappa*h, ``skin`` [m] the Verlet skin.
+    ``refined``: two resolution levels (ps.level): each pair's radius is that of
+    its class (list_radii), the cells have the largest as side.
     Records the build positions in ps.xb, ps.yb. With ``sort=False`` the storage
     order is kept; if the owned particles are already in cell order (as after
     ``sort_owned_by_cell`` with the same radius) the fast sorted build is used.
     """
-    radius = support + skin
+    radius_t = list_radii(support, skin)
+    radius = radius_t[2] if refined else radius_t[0]
+    level = ps.level if refined else None
     grid, cells = make_grid(ps, radius)
     nl = ps.n_local
     n = ps.n_total
@@ -406,17 +435,18 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
         cap = _candidate_bound(cells, nl, ostart, gstart, grid.ncx, grid.ncy)
         buf = np.empty(cap + 1, dtype=_pair_dtype(n))
         count = _half_list_sorted(ps.x, ps.y, ps.kind, n, nl, cells, ostart, gstart, gindex,
-                                  grid.ncx, grid.ncy, radius, pair_start, buf)
+                                  grid.ncx, grid.ncy, radius, pair_start, buf, level,
+                                  radius_t)
         pair_j = buf[:count]
     else:
         grid.cell_start, grid.cell_index = counting_sort(cells, n, ncell)
         dummy = np.empty(0, dtype=_pair_dtype(n))
         count = _half_list(ps.x, ps.y, ps.kind, n, nl, cells, grid.cell_start,
                            grid.cell_index, grid.ncx, grid.ncy, radius, pair_start, dummy,
-                           False)
+                           False, level, radius_t)
         pair_j = np.empty(count, dtype=_pair_dtype(n))
         _half_list(ps.x, ps.y, ps.kind, n, nl, cells, grid.cell_start, grid.cell_index,
-                   grid.ncx, grid.ncy, radius, pair_start, pair_j, True)
+                   grid.ncx, grid.ncy, radius, pair_start, pair_j, True, level, radius_t)
     ps.xb[:n] = ps.x[:n]
     ps.yb[:n] = ps.y[:n]
     motion, _ = make_grid(ps, 2.0 * radius)

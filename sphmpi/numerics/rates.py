@@ -19,7 +19,8 @@ import numpy as np
 from numba import njit
 
 from sphmpi.physics.eos import tait_pressure, tait_sound_speed
-from sphmpi.physics.kernels import kernel_dwdr_over_r_pre, kernel_gradient_constants
+from sphmpi.physics.kernels import (PAIR_CLASS_SCALE, kernel_dwdr_over_r_pre,
+                                    kernel_gradient_constants)
 from sphmpi.physics.viscosity import monaghan_pi_pre
 from sphmpi.scene.particles import WALL
 
@@ -63,7 +64,7 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   ax: np.ndarray, ay: np.ndarray, drho: np.ndarray,
                   grad_scale: float = 1.0, delta_hc: float = 0.0,
                   free_slip_kind: np.ndarray | None = None, continuity: bool = True,
-                  momentum: bool = True) -> None:
+                  momentum: bool = True, level: np.ndarray | None = None) -> None:
     """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
 
     For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
@@ -95,6 +96,12 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     continuity equation alone at the midpoint of the step and the momentum
     equation alone at its end. The flags are loop-invariant branches (LLVM
     unswitches them, as the kernel code).
+
+    ``level`` (the particles' resolution levels, or None for one level) gives
+    each pair the mean smoothing length of its class t = level_i + level_j,
+    h_ij = h PAIR_CLASS_SCALE[t] (physics.kernels), with its support, viscosity
+    and diffusion constants; ``h`` and ``support`` are those of level 0. None
+    compiles the lookup out: one level runs the same code as before levels.
     Hot-loop choices, each measured (benchmarks/NOTES.md): the pair index k runs
     unsigned (no negative-index wrap-around code; pair_j is unsigned too),
     error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one
@@ -113,6 +120,17 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     cf *= grad_scale
     alpha_h = alpha * h
     eps_h2 = eps * h * h
+    # the constants of the pair classes (levels only); homogeneous tuples index at run time
+    ih1, cf1 = kernel_gradient_constants(kernel_code, h * PAIR_CLASS_SCALE[1])
+    ih2, cf2 = kernel_gradient_constants(kernel_code, h * PAIR_CLASS_SCALE[2])
+    inv_h_t = (inv_h, ih1, ih2)
+    cf_t = (cf, cf1 * grad_scale, cf2 * grad_scale)
+    s2_t = (s2, s2 * PAIR_CLASS_SCALE[1] ** 2, s2 * PAIR_CLASS_SCALE[2] ** 2)
+    alpha_h_t = (alpha_h, alpha_h * PAIR_CLASS_SCALE[1], alpha_h * PAIR_CLASS_SCALE[2])
+    eps_h2_t = (eps_h2, eps_h2 * PAIR_CLASS_SCALE[1] ** 2, eps_h2 * PAIR_CLASS_SCALE[2] ** 2)
+    delta_hc_t = (delta_hc, delta_hc * PAIR_CLASS_SCALE[1], delta_hc * PAIR_CLASS_SCALE[2])
+    lvi = 0
+    s2p, inv_hp, cfp, alpha_hp, eps_h2p, delta_hcp = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
     for i in range(n_total):
         xi = x[i]
         yi = y[i]
@@ -122,6 +140,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
         pi_ = pob2[i]
         ci = cs[i]
         mi = m[i]
+        if level is not None:
+            lvi = level[i]
         axi = 0.0
         ayi = 0.0
         dri = 0.0
@@ -130,13 +150,22 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
             dx = xi - x[j]
             dy = yi - y[j]
             r2 = dx * dx + dy * dy
-            if r2 >= s2:
+            if level is not None:
+                t = lvi + level[j]
+                s2p = s2_t[t]
+                inv_hp = inv_h_t[t]
+                cfp = cf_t[t]
+                alpha_hp = alpha_h_t[t]
+                eps_h2p = eps_h2_t[t]
+                delta_hcp = delta_hc_t[t]
+            if r2 >= s2p:
                 continue
-            f = kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_h, cf)
+            f = kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_hp, cfp)
             vdotr = (vxi - vx[j]) * dx + (vyi - vy[j]) * dy
             mj = m[j]
             if continuity:
-                d_i, d_j = continuity_pair(vdotr, f, r2, rhoi, rho[j], mi, mj, delta_hc, eps_h2)
+                d_i, d_j = continuity_pair(vdotr, f, r2, rhoi, rho[j], mi, mj, delta_hcp,
+                                           eps_h2p)
                 dri += d_i
                 drho[j] += d_j
             if momentum:
@@ -144,8 +173,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                 if free_slip_kind is not None:
                     if free_slip_kind[i] == WALL or free_slip_kind[j] == WALL:
                         vdotr_visc = (vyi - vy[j]) * dy
-                visc = monaghan_pi_pre(vdotr_visc, r2, ci, cs[j], rhoi, rho[j], alpha_h,
-                                       eps_h2)
+                visc = monaghan_pi_pre(vdotr_visc, r2, ci, cs[j], rhoi, rho[j], alpha_hp,
+                                       eps_h2p)
                 fac = (pi_ + pob2[j] + visc) * f
                 fx = fac * dx
                 fy = fac * dy

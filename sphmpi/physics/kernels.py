@@ -19,12 +19,19 @@ no faster). The pair loop uses ``kernel_gradient_constants`` /
 hoisted out of the loop, so that a pair costs one multiplication instead of the
 division q = r/h; the interpolation at sample points (void grid, wall probe)
 uses ``kernel_value_constants`` / ``kernel_w_pre`` for W the same way.
+
+Two resolution levels (scene.geometry): a particle of level L has smoothing
+length h 2^L, and a pair takes the mean of its two, h_ij = (h_i + h_j)/2, so
+that W_ij = W(r, h_ij) is symmetric and the pair terms stay antisymmetric
+(momentum is conserved as with one h). With levels 0 and 1 the pair class
+t = L_i + L_j (0, 1, 2) fixes h_ij = h (1 + t/2): ``pair_smoothing_lengths``.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 KERNEL_CODES: dict[str, int] = {"lucy": 0, "cubic_spline": 1, "wendland_c2": 2}
@@ -55,6 +62,16 @@ def lattice_gradient_factor(kernel: str, h_over_dl: float) -> float:
             if 0.0 < r < SUPPORT_FACTOR[kernel] * h:
                 total -= i * i * kernel_dwdr_over_r(code, r, h)
     return total
+
+
+#: h_ij / h of the pair classes t = L_i + L_j = 0, 1, 2 (levels 0 and 1): fine-fine,
+#: fine-coarse and coarse-coarse pairs
+PAIR_CLASS_SCALE = (1.0, 1.5, 2.0)
+
+
+def pair_smoothing_lengths(h: float) -> np.ndarray:
+    """h_ij [m] of the pair classes t = 0, 1, 2: h, 1.5 h, 2 h."""
+    return h * np.array(PAIR_CLASS_SCALE)
 
 
 def support_radius(kernel: str, h: float) -> float:

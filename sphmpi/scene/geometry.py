@@ -16,6 +16,15 @@ lattice and the wall surface y = -d lies half a spacing from the first rows
 on either side. The shell (ring and wall) is one kernel support plus one
 spacing thick. Every particle starts at rest with the density of P_inf,
 rho = rho0 (1 + P_inf/B)^(1/7), and mass rho dL^2 (per unit depth).
+
+Two resolution levels (``scene.fine_radius``): the lattice is cut into
+blocks of 2 x 2 points, aligned with x = 0 and y = -d. A block whose centre
+lies at r >= fine_radius becomes one coarse particle (level 1) at its centre,
+with spacing 2 dL, smoothing length 2h and mass rho (2 dL)^2; the others keep
+their four fine particles (level 0). The far field barely moves (liquid from
+2 R0 ends near 1.7 R0 at the collapse), so it does not need the cavity's dL.
+A pair of levels takes the mean smoothing length (physics.kernels). The shell
+is then one coarse support plus one coarse spacing thick.
 """
 
 from __future__ import annotations
@@ -45,6 +54,18 @@ class SceneGeometry:
     skin: float
     rho_init: float
     kernel_code: int
+    #: radius [m] of the fully resolved region (inf: one level, dL everywhere)
+    fine_radius: float = math.inf
+
+    @property
+    def refined(self) -> bool:
+        """True with two resolution levels (scene.fine_radius)."""
+        return math.isfinite(self.fine_radius)
+
+    @property
+    def max_support(self) -> float:
+        """Largest kernel support [m] of any pair: 2 supports with two levels."""
+        return 2.0 * self.support if self.refined else self.support
 
     @property
     def has_wall(self) -> bool:
@@ -67,6 +88,8 @@ def scene_geometry(cfg: Config) -> SceneGeometry:
     dl = cfg.dl
     support = support_radius(cfg.sph.kernel, cfg.h)
     d = None if s.standoff == "none" else float(s.standoff) * s.cavity_radius
+    fine = math.inf if s.fine_radius == "none" else float(s.fine_radius) * s.cavity_radius
+    coarse = 2.0 if math.isfinite(fine) else 1.0  # spacing and support of the outer level
     return SceneGeometry(
         cavity_radius=s.cavity_radius,
         liquid_radius=s.liquid_radius * s.cavity_radius,
@@ -74,10 +97,11 @@ def scene_geometry(cfg: Config) -> SceneGeometry:
         dl=dl,
         h=cfg.h,
         support=support,
-        shell=support + dl,
+        shell=coarse * (support + dl),
         skin=cfg.sph.skin * dl,
         rho_init=float(tait_density(s.p_inf, cfg.sph.rho0, cfg.sph.c0)),
         kernel_code=KERNEL_CODES[cfg.sph.kernel],
+        fine_radius=fine,
     )
 
 
@@ -108,6 +132,9 @@ def build_particles(cfg: Config) -> tuple[ParticleSet, SceneGeometry]:
     X, Y = np.meshgrid(xs, ys)
     X = X.ravel()
     Y = Y.ravel()
+    level = np.zeros(X.shape, dtype=np.int8)
+    if geo.refined:
+        X, Y, level = coarsen_outside(X, Y, geo.fine_radius, dl, y_base)
     kind = classify(X, Y, geo)
     keep = kind >= 0
     mirrors = cfg.mirror_planes
@@ -115,12 +142,33 @@ def build_particles(cfg: Config) -> tuple[ParticleSet, SceneGeometry]:
         keep &= X > 0
     if "y" in mirrors:
         keep &= Y > 0
-    X, Y, kind = X[keep], Y[keep], kind[keep]
+    X, Y, kind, level = X[keep], Y[keep], kind[keep], level[keep]
     n = len(X)
     rho = np.full(n, geo.rho_init)
+    spacing = dl * 2.0 ** level
     ps = ParticleSet(
         x=np.ascontiguousarray(X), y=np.ascontiguousarray(Y),
-        vx=np.zeros(n), vy=np.zeros(n), rho=rho, m=rho * dl * dl,
+        vx=np.zeros(n), vy=np.zeros(n), rho=rho, m=rho * spacing * spacing,
         kind=kind.astype(np.int8), pid=np.arange(n, dtype=np.int64), n_local=n,
+        level=level,
     )
     return ps, geo
+
+
+def coarsen_outside(x: np.ndarray, y: np.ndarray, fine_radius: float, dl: float,
+                    y_base: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Replace each 2 x 2 block of lattice points (x, y) [m] whose centre lies at
+    r >= ``fine_radius`` [m] by one point at the centre; blocks have edges at
+    x = 2 dL i and y = y_base + 2 dL k. Returns (x, y, level): the kept fine points
+    (level 0), then the block centres (level 1), each coarse point once."""
+    bx = np.floor(x / (2.0 * dl))
+    by = np.floor((y - y_base) / (2.0 * dl))
+    cx = (bx + 0.5) * 2.0 * dl
+    cy = y_base + (by + 0.5) * 2.0 * dl
+    coarse = np.hypot(cx, cy) >= fine_radius
+    blocks = np.unique(np.stack([bx[coarse], by[coarse]], 1), axis=0)
+    xc = (blocks[:, 0] + 0.5) * 2.0 * dl
+    yc = y_base + (blocks[:, 1] + 0.5) * 2.0 * dl
+    level = np.concatenate([np.zeros(np.count_nonzero(~coarse), np.int8),
+                            np.ones(len(xc), np.int8)])
+    return np.concatenate([x[~coarse], xc]), np.concatenate([y[~coarse], yc]), level

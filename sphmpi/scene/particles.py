@@ -16,11 +16,11 @@ LIQUID, FARFIELD, WALL = 0, 1, 2
 KIND_NAMES = {LIQUID: "liquid", FARFIELD: "far-field ring", WALL: "wall"}
 
 #: per-particle arrays that belong to the state (moved on sort and migration)
-STATE_FIELDS = ("x", "y", "vx", "vy", "rho", "m", "ax", "ay", "drho", "kind", "pid")
+STATE_FIELDS = ("x", "y", "vx", "vy", "rho", "m", "ax", "ay", "drho", "kind", "pid", "level")
 #: per-particle work arrays recomputed every step
 WORK_FIELDS = ("vxe", "vye", "rhoe", "p", "pob2", "cs", "xb", "yb")
-INT_FIELDS = ("kind", "pid")
-FIELD_DTYPES = {"kind": np.int8, "pid": np.int64}
+INT_FIELDS = ("kind", "pid", "level")
+FIELD_DTYPES = {"kind": np.int8, "pid": np.int64, "level": np.int8}
 #: what migrates with an owned particle at a rebuild (the predicted vxe, vye,
 #: rhoe too, because a rebuild happens between the drift and the rates)
 MIGRATE_FLOATS = ("x", "y", "vx", "vy", "rho", "m", "ax", "ay", "drho", "vxe", "vye", "rhoe")
@@ -37,7 +37,8 @@ class ParticleSet:
 
     x, y [m] positions; vx, vy [m/s] velocities; rho [kg/m^3] density;
     m [kg/m] mass per unit depth; ax, ay [m/s^2] and drho [kg/m^3/s] rates;
-    kind (int8) LIQUID / FARFIELD / WALL; pid (int64) global particle id.
+    kind (int8) LIQUID / FARFIELD / WALL; pid (int64) global particle id;
+    level (int8) resolution level: 0 spacing dL, 1 spacing 2 dL (scene.geometry).
     Work arrays: vxe, vye, rhoe (predicted full-step velocity and density used
     by the rates), p [Pa], pob2 = p/rho^2, cs [m/s] sound speed,
     xb, yb [m] positions at the last neighbour build.
@@ -52,6 +53,7 @@ class ParticleSet:
     kind: np.ndarray
     pid: np.ndarray
     n_local: int
+    level: np.ndarray = field(default=None)  # type: ignore[assignment]
     ax: np.ndarray = field(default=None)  # type: ignore[assignment]
     ay: np.ndarray = field(default=None)  # type: ignore[assignment]
     drho: np.ndarray = field(default=None)  # type: ignore[assignment]
@@ -66,6 +68,8 @@ class ParticleSet:
 
     def __post_init__(self) -> None:
         n = len(self.x)
+        if self.level is None:
+            self.level = np.zeros(n, dtype=np.int8)
         for name in ("ax", "ay", "drho") + WORK_FIELDS:
             if getattr(self, name) is None:
                 setattr(self, name, np.zeros(n))

@@ -1,0 +1,189 @@
+"""Two resolution levels (scene.fine_radius): layout, pair list, rates, interpolation,
+and the collapse against the uniform scene and the Rayleigh-Plesset equation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import make_particles
+from sphmpi.config import ConfigError, load_config
+from sphmpi.diagnostics.probes import interpolate_at_points
+from sphmpi.numerics.neighbours import build_neighbour_list, list_radii
+from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.physics.eos import tait_b
+from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
+from sphmpi.scene.geometry import build_particles
+from sphmpi.scene.particles import LIQUID
+from sphmpi.solver import Simulation
+from test_neighbours import SKIN, SUPPORT, _brute_force_pairs, _cloud, _list_pairs
+
+WENDLAND = KERNEL_CODES["wendland_c2"]
+
+
+def _with_levels(ps, seed: int):
+    rng = np.random.default_rng(seed)
+    ps.level[:] = rng.integers(0, 2, ps.n_total)
+    return ps
+
+
+def _brute_force_level_pairs(ps) -> set[tuple[int, int]]:
+    """Pairs within the list radius of their class, from the single-radius brute force."""
+    radius = list_radii(SUPPORT, SKIN)
+    lev = dict(zip(ps.pid.tolist(), ps.level.tolist()))
+    wide = _brute_force_pairs(ps.x, ps.y, ps.kind, ps.pid, ps.n_local, radius[2])
+    pos = {int(p): (ps.x[i], ps.y[i]) for i, p in enumerate(ps.pid)}
+    out = set()
+    for a, b in wide:
+        r = math.dist(pos[a], pos[b])
+        if r < radius[lev[a] + lev[b]]:
+            out.add((a, b))
+    return out
+
+
+@pytest.mark.parametrize("sort", [True, False])
+@pytest.mark.parametrize(("seed", "n_ghost"), [(1, 0), (2, 150), (3, 300)])
+def test_level_pair_list_equals_brute_force(seed: int, n_ghost: int, sort: bool) -> None:
+    ps = _with_levels(_cloud(seed, 700, n_ghost), seed)
+    expected = _brute_force_level_pairs(ps)
+    nl = build_neighbour_list(ps, SUPPORT, SKIN, sort=sort, refined=True)
+    assert nl.radius == pytest.approx(2 * SUPPORT + SKIN)
+    pairs = _list_pairs(ps, nl)
+    got = [(min(int(ps.pid[i]), int(ps.pid[j])), max(int(ps.pid[i]), int(ps.pid[j])))
+           for i, j in pairs]
+    assert len(set(got)) == len(got)
+    assert set(got) == expected
+    classes = {ps.level[i] + ps.level[j] for i, j in pairs}
+    assert classes == {0, 1, 2}  # every pair class is exercised
+
+
+def _rates(ps, nl, h: float, support: float, level) -> tuple[np.ndarray, ...]:
+    b = tait_b(1000.0, 1484.0)
+    update_eos(ps.rho, ps.p, ps.pob2, ps.cs, ps.n_total, 1000.0, 1484.0, b)
+    compute_rates(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.pob2, ps.cs, ps.m, nl.pair_start,
+                  nl.pair_j, ps.n_total, WENDLAND, h, support, 0.1, 0.01, ps.ax, ps.ay,
+                  ps.drho, 1.0, 0.0, None, True, True, level)
+    return ps.ax.copy(), ps.ay.copy(), ps.drho.copy()
+
+
+def test_mixed_pair_uses_the_mean_smoothing_length() -> None:
+    """A fine and a coarse particle interact as two particles of h_ij = 1.5 h, and
+    not at all beyond 1.5 supports; two fine ones stop at one support."""
+    h = SUPPORT / 2.0
+    for r_over_s, levels, scale in [(1.2, (0, 1), 1.5), (0.7, (0, 1), 1.5),
+                                    (1.6, (0, 1), None), (1.2, (0, 0), None),
+                                    (1.7, (1, 1), 2.0)]:
+        x = np.array([0.0, r_over_s * SUPPORT])
+        y = np.array([0.0, 0.3 * SUPPORT * 0.1])
+        ps = make_particles(x, y, vx=np.array([3.0, -2.0]), vy=np.array([0.5, 1.0]),
+                            rho=np.array([1001.0, 1003.0]), m=np.array([1e-9, 4e-9]))
+        ps.level[:] = levels
+        nl = build_neighbour_list(ps, SUPPORT, 0.0, sort=False, refined=True)
+        got = _rates(ps, nl, h, SUPPORT, ps.level)
+        if scale is None:
+            assert all(np.all(a == 0.0) for a in got)
+            continue
+        ref_ps = make_particles(x, y, vx=ps.vx, vy=ps.vy, rho=ps.rho, m=ps.m)
+        ref_nl = build_neighbour_list(ref_ps, scale * SUPPORT, 0.0, sort=False)
+        ref = _rates(ref_ps, ref_nl, scale * h, scale * SUPPORT, None)
+        assert np.all(got[0] != 0.0)
+        for a, b in zip(got, ref):
+            np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+def test_level_rates_conserve_momentum() -> None:
+    ps = _with_levels(_cloud(7, 800, 0), 7)
+    ps.m[:] = 1e-9 * 4.0 ** ps.level
+    ps.rho[:] = 1000.0 + np.random.default_rng(1).uniform(-5, 5, ps.n_total)
+    ps.vx[:] = np.random.default_rng(2).normal(0, 5, ps.n_total)
+    ps.vy[:] = np.random.default_rng(3).normal(0, 5, ps.n_total)
+    nl = build_neighbour_list(ps, SUPPORT, SKIN, refined=True)
+    ax, ay, _ = _rates(ps, nl, SUPPORT / 2.0, SUPPORT, ps.level)
+    scale = np.sum(np.abs(ps.m * ax))
+    assert scale > 0
+    assert abs(np.sum(ps.m * ax)) < 1e-12 * scale
+    assert abs(np.sum(ps.m * ay)) < 1e-12 * scale
+
+
+def test_interpolation_with_levels_equals_brute_force() -> None:
+    """Each particle enters the interpolation with its own smoothing length h 2^level."""
+    ps = _with_levels(_cloud(9, 900, 0), 9)
+    ps.m[:] = 1e-10 * 4.0 ** ps.level
+    ps.rho[:] = 1000.0
+    nl = build_neighbour_list(ps, SUPPORT, SKIN, refined=True)
+    g = nl.grid
+    rng = np.random.default_rng(4)
+    px, py = rng.uniform(-8e-5, 8e-5, 300), rng.uniform(-1.6e-4, 4e-5, 300)
+    h = SUPPORT / 2.0
+    out = np.zeros((3, len(px)))
+    interpolate_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind, np.arange(ps.n_total),
+                          g.cell_start, g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy,
+                          WENDLAND, h, SUPPORT, 1000.0, 1e8, np.full(len(px), np.inf),
+                          out[0], out[1], out[2], -np.inf, np.inf, True, ps.level)
+    hj = h * 2.0 ** ps.level
+    r = np.hypot(px[:, None] - ps.x[None, :], py[:, None] - ps.y[None, :])
+    w = np.vectorize(lambda q, hh: kernel_w(WENDLAND, q, hh))(r, np.broadcast_to(hj, r.shape))
+    brute = ((ps.m / ps.rho)[None, :] * w).sum(axis=1)
+    assert np.count_nonzero(brute) > 200
+    np.testing.assert_allclose(out[0], brute, rtol=1e-12, atol=1e-300)
+
+
+def _scene(*sets: str):
+    return build_particles(load_config(overrides=["scene.resolution=20", *sets]))
+
+
+@pytest.mark.parametrize("standoff", ["none", "1.2"])
+def test_refined_layout(standoff: str) -> None:
+    """Coarse particles (mass rho (2 dL)^2) replace 2 x 2 blocks beyond fine_radius;
+    the liquid's area is kept, no two particles come closer than dL."""
+    uniform, geo = _scene(f"scene.standoff={standoff}")
+    ps, geo2 = _scene(f"scene.standoff={standoff}", "scene.fine_radius=2.0")
+    dl, r0 = geo.dl, geo.cavity_radius
+    r = np.hypot(ps.x, ps.y)
+    fine, coarse = ps.level == 0, ps.level == 1
+    assert geo2.refined and not geo.refined and geo2.max_support == 2 * geo.support
+    np.testing.assert_allclose(ps.m[fine], ps.rho[fine] * dl**2, rtol=1e-14)
+    np.testing.assert_allclose(ps.m[coarse], ps.rho[coarse] * 4 * dl**2, rtol=1e-14)
+    # blocks are classified by their centre: within one block diagonal of the radius
+    assert r[fine].max() < 2.0 * r0 + math.sqrt(2) * dl
+    assert r[coarse].min() > 2.0 * r0 - math.sqrt(2) * dl
+    assert ps.n_local < 0.5 * uniform.n_local
+    liquid_area = lambda p: np.sum((p.m / p.rho)[p.kind == LIQUID])  # noqa: E731
+    assert liquid_area(ps) == pytest.approx(liquid_area(uniform), rel=0.01)
+    # no overlap at the interface: the nearest neighbour of every particle >= dL
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(np.c_[ps.x, ps.y]).query(np.c_[ps.x, ps.y], k=2)
+    assert d[:, 1].min() > 0.999 * dl
+    if standoff != "none":  # the wall under the coarse region is coarse too, and thicker
+        wall = ps.kind == 2
+        assert np.any(wall & coarse) and np.any(wall & fine)
+        assert ps.y[wall].min() < geo.wall_y - 2 * geo.support
+
+
+def test_fine_radius_errors() -> None:
+    with pytest.raises(ConfigError, match="fine_radius"):
+        load_config(overrides=["scene.fine_radius=6.0", "scene.liquid_radius=5.0"])
+    with pytest.raises(ConfigError, match="fine_radius"):
+        load_config(overrides=["scene.fine_radius=1.0"])
+    with pytest.raises(ConfigError, match="adami"):
+        load_config(overrides=["scene.fine_radius=2.0", "sph.wall=adami"])
+
+
+@pytest.mark.slow
+def test_refined_free_collapse_matches_uniform_and_rayleigh_plesset() -> None:
+    """Measured at R0/dL 20, 5 MPa, R_S 4 R0 (quarter domain): t_c 1.8028 us uniform,
+    1.8018 us with fine_radius = 2 (2.4x fewer particles); Eq 6 gives 1.8112 us."""
+    out = {}
+    for fr in ("none", "2.0"):
+        cfg = load_config(overrides=["scene.resolution=20", "scene.standoff=none",
+                                     "scene.liquid_radius=4.0", f"scene.fine_radius={fr}"])
+        sim = Simulation(cfg)
+        out[fr] = sim.run()
+        assert out[fr]["status"] == "done"
+    assert out["2.0"]["n_particles"] < 0.45 * out["none"]["n_particles"]
+    t_u, t_f = out["none"]["collapse_time"], out["2.0"]["collapse_time"]
+    assert t_f == pytest.approx(t_u, rel=3e-3)
+    assert t_f == pytest.approx(sim.t_rp, rel=0.01)
+    assert out["2.0"]["max_jet_speed"] == pytest.approx(out["none"]["max_jet_speed"], rel=0.05)
