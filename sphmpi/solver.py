@@ -326,7 +326,7 @@ class Simulation:
         dom.rebalance_if_needed(ps, None if old is None else particle_work(
             old.pair_start, ps.n_local, PARTICLE_WORK_IN_PAIRS))
         dom.migrate(ps)
-        sort_owned_by_cell(ps, geo.max_support + geo.skin)
+        sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)
         return build_neighbour_list(ps, geo.support, geo.skin, sort=False, refined=geo.refined)
 
@@ -520,7 +520,8 @@ class Simulation:
                               grid.cell_start, grid.cell_index, grid.x0, grid.y0, grid.size,
                               grid.ncx, grid.ncy, geo.kernel_code, geo.h, geo.support,
                               self.cfg.sph.rho0, self.b, phi_cap, share[0], share[1], share[2],
-                              lo, hi, dom.axis == "x", ps.level if geo.refined else None)
+                              lo, hi, dom.axis == "x", ps.level if geo.refined else None,
+                              grid.near)
 
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the

@@ -23,9 +23,13 @@ from test_neighbours import SKIN, SUPPORT, _brute_force_pairs, _cloud, _list_pai
 WENDLAND = KERNEL_CODES["wendland_c2"]
 
 
-def _with_levels(ps, seed: int):
-    rng = np.random.default_rng(seed)
-    ps.level[:] = rng.integers(0, 2, ps.n_total)
+def _with_levels(ps, seed: int, layout: str = "mixed"):
+    """Random levels ("mixed": every cell near a coarse particle, two-cell stencils
+    everywhere) or coarse beyond x = 3e-5 m ("split": one-cell stencils on the left)."""
+    if layout == "mixed":
+        ps.level[:] = np.random.default_rng(seed).integers(0, 2, ps.n_total)
+    else:
+        ps.level[:] = ps.x > 3e-5
     return ps
 
 
@@ -44,12 +48,16 @@ def _brute_force_level_pairs(ps) -> set[tuple[int, int]]:
 
 
 @pytest.mark.parametrize("sort", [True, False])
-@pytest.mark.parametrize(("seed", "n_ghost"), [(1, 0), (2, 150), (3, 300)])
-def test_level_pair_list_equals_brute_force(seed: int, n_ghost: int, sort: bool) -> None:
-    ps = _with_levels(_cloud(seed, 700, n_ghost), seed)
+@pytest.mark.parametrize(("seed", "n_ghost", "layout"),
+                         [(1, 0, "mixed"), (2, 150, "mixed"), (3, 300, "mixed"),
+                          (4, 0, "split"), (5, 200, "split")])
+def test_level_pair_list_equals_brute_force(seed: int, n_ghost: int, layout: str,
+                                            sort: bool) -> None:
+    ps = _with_levels(_cloud(seed, 700, n_ghost), seed, layout)
     expected = _brute_force_level_pairs(ps)
     nl = build_neighbour_list(ps, SUPPORT, SKIN, sort=sort, refined=True)
-    assert nl.radius == pytest.approx(2 * SUPPORT + SKIN)
+    assert nl.radius == pytest.approx(2 * SUPPORT + SKIN)  # the largest (coarse pairs)
+    assert nl.grid.size == pytest.approx(SUPPORT + SKIN) and nl.grid.near is not None
     pairs = _list_pairs(ps, nl)
     got = [(min(int(ps.pid[i]), int(ps.pid[j])), max(int(ps.pid[i]), int(ps.pid[j])))
            for i, j in pairs]
@@ -57,6 +65,8 @@ def test_level_pair_list_equals_brute_force(seed: int, n_ghost: int, sort: bool)
     assert set(got) == expected
     classes = {ps.level[i] + ps.level[j] for i, j in pairs}
     assert classes == {0, 1, 2}  # every pair class is exercised
+    if layout == "split":  # both stencil widths are
+        assert 0 < nl.grid.near.mean() < 0.8
 
 
 def _rates(ps, nl, h: float, support: float, level) -> tuple[np.ndarray, ...]:
@@ -107,9 +117,10 @@ def test_level_rates_conserve_momentum() -> None:
     assert abs(np.sum(ps.m * ay)) < 1e-12 * scale
 
 
-def test_interpolation_with_levels_equals_brute_force() -> None:
+@pytest.mark.parametrize("layout", ["mixed", "split"])
+def test_interpolation_with_levels_equals_brute_force(layout: str) -> None:
     """Each particle enters the interpolation with its own smoothing length h 2^level."""
-    ps = _with_levels(_cloud(9, 900, 0), 9)
+    ps = _with_levels(_cloud(9, 900, 0), 9, layout)
     ps.m[:] = 1e-10 * 4.0 ** ps.level
     ps.rho[:] = 1000.0
     nl = build_neighbour_list(ps, SUPPORT, SKIN, refined=True)
@@ -121,7 +132,7 @@ def test_interpolation_with_levels_equals_brute_force() -> None:
     interpolate_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind, np.arange(ps.n_total),
                           g.cell_start, g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy,
                           WENDLAND, h, SUPPORT, 1000.0, 1e8, np.full(len(px), np.inf),
-                          out[0], out[1], out[2], -np.inf, np.inf, True, ps.level)
+                          out[0], out[1], out[2], -np.inf, np.inf, True, ps.level, g.near)
     hj = h * 2.0 ** ps.level
     r = np.hypot(px[:, None] - ps.x[None, :], py[:, None] - ps.y[None, :])
     w = np.vectorize(lambda q, hh: kernel_w(WENDLAND, q, hh))(r, np.broadcast_to(hj, r.shape))

@@ -92,7 +92,7 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
 def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0,
                           y0, size, ncx, ncy, kernel_code, h, support, rho0, b, phi_cap,
                           phi, wsum_liquid, pw_liquid, lo=-np.inf, hi=np.inf, along_x=True,
-                          level=None):
+                          level=None, near=None):
     """Per sample point: phi = sum (m/rho) W over all particles, and over the
     liquid only the Shepard sums wsum = sum (m/rho) W and pw = sum (m/rho) P W.
 
@@ -113,7 +113,8 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
 
     With ``level`` (the particles' resolution levels; None: one level) particle j
     enters with its own smoothing length h 2^level[j] and support (``h``,
-    ``support``: level 0's); the cell side must then be >= the coarse support.
+    ``support``: level 0's); ``near`` (the grid's flags, neighbours.near_coarse_cells)
+    widens the scan to two cells around the points near a coarse particle.
     """
     s2 = support * support
     inv_h, cw = kernel_value_constants(kernel_code, h)
@@ -133,10 +134,13 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
         a_w = 0.0
         a_pw = 0.0
         cap = phi_cap[g]
-        for ny in range(max(cy - 1, 0), min(cy + 2, ncy)):
+        reach = 1  # the stencil's half-width in cells
+        if near is not None:
+            reach = 2 if near[min(max(cy, 0), ncy - 1) * ncx + min(max(cx, 0), ncx - 1)] else 1
+        for ny in range(max(cy - reach, 0), min(cy + reach + 1, ncy)):
             if a_phi >= cap:
                 break
-            for nx in range(max(cx - 1, 0), min(cx + 2, ncx)):
+            for nx in range(max(cx - reach, 0), min(cx + reach + 1, ncx)):
                 if a_phi >= cap:
                     break
                 c = ny * ncx + nx
@@ -151,14 +155,14 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
                     if level is None:
                         if r2 >= s2:
                             continue
-                        w = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h, cw)
+                        wk = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h, cw)
                     else:
                         lj = level[j]
                         if r2 >= s2_l[lj]:
                             continue
-                        w = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h_l[lj], cw_l[lj])
+                        wk = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h_l[lj], cw_l[lj])
                     rho_j = rho[src]
-                    vw = m[j] / rho_j * w
+                    vw = m[j] / rho_j * wk
                     a_phi += vw
                     if kind[j] == LIQUID:
                         a_w += vw

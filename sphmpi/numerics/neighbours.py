@@ -92,6 +92,9 @@ class CellGrid:
     ncy: int
     cell_start: np.ndarray
     cell_index: np.ndarray
+    #: with two resolution levels, 1 for the cells within two of a coarse particle
+    #: (uint8, (ncx*ncy,); near_coarse_cells), whose stencils reach two cells; else None
+    near: np.ndarray | None = None
 
 
 @njit(cache=True)
@@ -187,21 +190,51 @@ def _index_sorted(cells: np.ndarray, n_total: int, n_local: int, ncell: int):
     return cell_start, cell_index, ostart, gstart, gindex
 
 
+@njit(cache=True, inline="always")
+def _reach_of(near, c):
+    """Stencil half-width in cells of a particle or point in cell c: 1, or 2 where
+    ``near`` (see ``near_coarse_cells``; None with one level) flags the cell."""
+    if near is None:
+        return 1
+    return 2 if near[c] else 1
+
+
 @njit(cache=True)
-def _candidate_bound(cells, n_local, ostart, gstart, ncx, ncy) -> int:
+def near_coarse_cells(cells, level, n, ncx, ncy, out) -> None:
+    """out[c] = 1 if a coarse (level 1) particle among 0..n-1 lies in a cell within
+    two cells of c (in x and in y), else 0. With cells of side >= the fine list
+    radius, every pair or kernel sum that involves a coarse particle lies within
+    two cells (list_radii: the coarse radius is below twice the fine one), and the
+    others within one: only cells flagged here need the wider stencil."""
+    out[:] = 0
+    for i in range(n):
+        if level[i] == 0:
+            continue
+        c = cells[i]
+        cx = c % ncx
+        cy = c // ncx
+        for by in range(max(cy - 2, 0), min(cy + 3, ncy)):
+            for bx in range(max(cx - 2, 0), min(cx + 3, ncx)):
+                out[by * ncx + bx] = 1
+
+
+@njit(cache=True)
+def _candidate_bound(cells, n_local, ostart, gstart, ncx, ncy, near=None) -> int:
     """Upper bound on the half-list length of ``_half_list_sorted`` (its candidates)."""
     total = 0
     for i in range(n_local):
         c = cells[i]
         cy = c // ncx
-        total += ostart[c + 2] - (i + 1)
-        total += ostart[c + ncx + 2] - ostart[c + ncx - 1]
-        for dy in range(-1, 2):
+        w = _reach_of(near, c)
+        total += ostart[c + w + 1] - (i + 1)
+        for dy in range(1, w + 1):
+            total += ostart[c + dy * ncx + w + 1] - ostart[c + dy * ncx - w]
+        for dy in range(-w, w + 1):
             ny = cy + dy
             if ny < 0 or ny >= ncy:
                 continue
             c0 = c + dy * ncx
-            total += gstart[c0 + 2] - gstart[max(c0 - 1, 0)]
+            total += gstart[c0 + w + 1] - gstart[max(c0 - w, 0)]
     return total
 
 
@@ -224,18 +257,21 @@ def list_radii(support: float, skin: float) -> tuple[float, float, float]:
 
 @njit(cache=True, error_model="numpy")
 def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, gindex, ncx, ncy,
-                      radius, pair_start, pair_j, level=None, radius_t=(0.0, 0.0, 0.0)) -> int:
+                      radius, pair_start, pair_j, level=None, radius_t=(0.0, 0.0, 0.0),
+                      near=None) -> int:
     """Fill the half list when the owned particles are sorted by cell; returns its length.
 
-    Owned i in cell c: owned j in [i+1, ostart[c+2]) and
-    [ostart[c+ncx-1], ostart[c+ncx+2]), then the ghosts of the nine cells around c;
-    pair kept iff |x_i - x_j|^2 < radius^2 and (i or j liquid). The grid has an
-    empty margin column on the right (make_grid), so cx+1 and the row above exist;
-    a particle rounded into column 0 reads the empty last column of the row as its
-    left neighbour. pair_j must hold ``_candidate_bound`` entries (every candidate
+    Owned i in cell c, with the stencil half-width w = 1 (2 in cells flagged by
+    ``near``): owned j in [i+1, ostart[c+w+1]) and, in each of the w rows above,
+    [ostart[c+dy ncx-w], ostart[c+dy ncx+w+1]), then the ghosts of the
+    (2w+1)^2 cells around c; pair kept iff |x_i - x_j|^2 < radius^2 and (i or j
+    liquid). The grid has w_max empty margin columns on the right (make_grid), so
+    the cells to the right and the rows above exist; a particle rounded into a
+    left margin column reads empty margin cells of the row below as its left
+    neighbours. pair_j must hold ``_candidate_bound`` entries (every candidate
     is written, and kept by advancing k by 1 if accepted: no branch). With
     ``level`` the radius is that of each pair's class, ``radius_t`` (list_radii),
-    and ``radius`` (the cell side) must be the largest.
+    and ``near`` must flag the cells within two of a coarse particle.
     """
     r2max = radius * radius
     r2max_t = (radius_t[0] ** 2, radius_t[1] ** 2, radius_t[2] ** 2)
@@ -249,24 +285,28 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
         liquid_i = kind[i] == LIQUID
         if level is not None:
             lvi = level[i]
-        # owned, same row (rest of own cell and the cell to the right), then row above
-        for j in range(i + 1, ostart[c + 2]):
+        w = _reach_of(near, c)
+        # owned, same row (rest of own cell and the w cells to the right), then the
+        # w rows above
+        for j in range(i + 1, ostart[c + w + 1]):
             pair_j[k] = j
             k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
                                     r2max_t))
-        for j in range(ostart[c + ncx - 1], ostart[c + ncx + 2]):
-            pair_j[k] = j
-            k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
+        for dy in range(1, w + 1):
+            c0 = c + dy * ncx
+            for j in range(ostart[c0 - w], ostart[c0 + w + 1]):
+                pair_j[k] = j
+                k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
                                     r2max_t))
-        # ghosts of the nine cells
+        # ghosts of the (2w+1)^2 cells
         if n_total > n_local:
             cy = c // ncx
-            for dy in range(-1, 2):
+            for dy in range(-w, w + 1):
                 ny = cy + dy
                 if ny < 0 or ny >= ncy:
                     continue
                 c0 = c + dy * ncx
-                for s in range(gstart[max(c0 - 1, 0)], gstart[c0 + 2]):
+                for s in range(gstart[max(c0 - w, 0)], gstart[c0 + w + 1]):
                     j = gindex[s]
                     pair_j[k] = j
                     k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
@@ -278,9 +318,9 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
 
 @njit(cache=True)
 def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radius,
-               pair_start, pair_j, fill, level=None, radius_t=(0.0, 0.0, 0.0)):
+               pair_start, pair_j, fill, level=None, radius_t=(0.0, 0.0, 0.0), near=None):
     """Count (fill=False) or fill (fill=True) the half pair list (any storage order);
-    ``level`` and ``radius_t`` as in ``_half_list_sorted``."""
+    ``level``, ``radius_t`` and ``near`` as in ``_half_list_sorted``."""
     r2max = radius * radius
     r2max_t = (radius_t[0] ** 2, radius_t[1] ** 2, radius_t[2] ** 2)
     lvi = 0
@@ -297,11 +337,12 @@ def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radi
         boundary_i = kind[i] != LIQUID
         if level is not None:
             lvi = level[i]
-        for dy in range(-1, 2):
+        w = _reach_of(near, c)
+        for dy in range(-w, w + 1):
             ny = cy + dy
             if ny < 0 or ny >= ncy:
                 continue
-            for dx in range(-1, 2):
+            for dx in range(-w, w + 1):
                 nx = cx + dx
                 if nx < 0 or nx >= ncx:
                     continue
@@ -347,20 +388,20 @@ class NeighbourList:
         return int(self.pair_start[-1])
 
 
-def make_grid(ps: ParticleSet, size: float) -> tuple[CellGrid, np.ndarray]:
+def make_grid(ps: ParticleSet, size: float, margin: int = 1) -> tuple[CellGrid, np.ndarray]:
     """Cell grid over all particles of ``ps`` and the cell of each particle.
 
-    One empty cell of margin on every side (up to round-off on the lower side).
+    ``margin`` empty cells on every side (up to round-off on the lower side).
     The corner (x0, y0) is a multiple of ``size``, so grids built on different
     particle sets (owned only, owned + ghosts) have the same cell boundaries and
     the same row-major order of cells: owned particles sorted on one are sorted
     on the other (up to round-off at cell boundaries).
     """
     n = ps.n_total
-    x0 = (math.floor(float(ps.x[:n].min()) / size) - 1.0) * size
-    y0 = (math.floor(float(ps.y[:n].min()) / size) - 1.0) * size
-    ncx = int((float(ps.x[:n].max()) - x0) / size) + 2
-    ncy = int((float(ps.y[:n].max()) - y0) / size) + 2
+    x0 = (math.floor(float(ps.x[:n].min()) / size) - margin) * size
+    y0 = (math.floor(float(ps.y[:n].min()) / size) - margin) * size
+    ncx = int((float(ps.x[:n].max()) - x0) / size) + 1 + margin
+    ncy = int((float(ps.y[:n].max()) - y0) / size) + 1 + margin
     cells = np.empty(n, dtype=np.int64)
     cell_of(ps.x, ps.y, n, x0, y0, size, ncx, ncy, cells)
     return CellGrid(x0, y0, size, ncx, ncy, np.empty(0, np.int64), np.empty(0, np.int64)), cells
@@ -392,15 +433,22 @@ def _is_sorted(cells: np.ndarray, n: int) -> bool:
     return True
 
 
-def sort_owned_by_cell(ps: ParticleSet, radius: float) -> np.ndarray:
+def _margin(refined: bool) -> int:
+    """Empty margin cells of a list's grid: the stencils reach 2 cells with levels."""
+    return 2 if refined else 1
+
+
+def sort_owned_by_cell(ps: ParticleSet, radius: float, refined: bool = False) -> np.ndarray:
     """Physically sort the owned particles into row-major order of cells of side
-    ``radius`` [m] (the grid of ``make_grid``); ghosts stay. Returns the permutation.
+    ``radius`` [m] (the grid of ``make_grid``, with the margin of
+    ``build_neighbour_list(..., refined)``, so that the build finds them sorted even
+    where a particle lies on a cell boundary); ghosts stay. Returns the permutation.
 
     Equivalent to ``ps.permute_local(np.argsort(cells[:n_local], kind="stable"))``
     with ``cells`` from ``make_grid(ps, radius)``, but a counting sort and an
     in-place jitted gather (about 1.5x faster on 80 k particles).
     """
-    grid, cells = make_grid(ps, radius)
+    grid, cells = make_grid(ps, radius, _margin(refined))
     order = _stable_cell_order(cells, ps.n_local, grid.ncx * grid.ncy)
     _permute_owned(ps, order)
     return order
@@ -412,18 +460,23 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
 
     ``support`` [m] is the kernel support kappa*h, ``skin`` [m] the Verlet skin.
     ``refined``: two resolution levels (ps.level): each pair's radius is that of
-    its class (list_radii), the cells have the largest as side.
+    its class (list_radii); the cells keep the fine radius as side, and the
+    stencils of the cells near a coarse particle (grid.near) reach two cells.
+    The list's ``radius`` is then the largest, the coarse pairs'.
     Records the build positions in ps.xb, ps.yb. With ``sort=False`` the storage
     order is kept; if the owned particles are already in cell order (as after
     ``sort_owned_by_cell`` with the same radius) the fast sorted build is used.
     """
     radius_t = list_radii(support, skin)
-    radius = radius_t[2] if refined else radius_t[0]
+    radius = radius_t[0]
     level = ps.level if refined else None
-    grid, cells = make_grid(ps, radius)
+    grid, cells = make_grid(ps, radius, _margin(refined))
     nl = ps.n_local
     n = ps.n_total
     ncell = grid.ncx * grid.ncy
+    if refined:
+        grid.near = np.empty(ncell, dtype=np.uint8)
+        near_coarse_cells(cells, ps.level, n, grid.ncx, grid.ncy, grid.near)
     pair_start = np.empty(n + 1, dtype=np.int64)
     if sort:
         order = _stable_cell_order(cells, nl, ncell)
@@ -432,29 +485,33 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
     if sort or _is_sorted(cells, nl):
         grid.cell_start, grid.cell_index, ostart, gstart, gindex = _index_sorted(
             cells, n, nl, ncell)
-        cap = _candidate_bound(cells, nl, ostart, gstart, grid.ncx, grid.ncy)
+        cap = _candidate_bound(cells, nl, ostart, gstart, grid.ncx, grid.ncy, grid.near)
         buf = np.empty(cap + 1, dtype=_pair_dtype(n))
         count = _half_list_sorted(ps.x, ps.y, ps.kind, n, nl, cells, ostart, gstart, gindex,
                                   grid.ncx, grid.ncy, radius, pair_start, buf, level,
-                                  radius_t)
+                                  radius_t, grid.near)
         pair_j = buf[:count]
     else:
         grid.cell_start, grid.cell_index = counting_sort(cells, n, ncell)
         dummy = np.empty(0, dtype=_pair_dtype(n))
         count = _half_list(ps.x, ps.y, ps.kind, n, nl, cells, grid.cell_start,
                            grid.cell_index, grid.ncx, grid.ncy, radius, pair_start, dummy,
-                           False, level, radius_t)
+                           False, level, radius_t, grid.near)
         pair_j = np.empty(count, dtype=_pair_dtype(n))
         _half_list(ps.x, ps.y, ps.kind, n, nl, cells, grid.cell_start, grid.cell_index,
-                   grid.ncx, grid.ncy, radius, pair_start, pair_j, True, level, radius_t)
+                   grid.ncx, grid.ncy, radius, pair_start, pair_j, True, level, radius_t,
+                   grid.near)
     ps.xb[:n] = ps.x[:n]
     ps.yb[:n] = ps.y[:n]
+    # motion cells of side 2 (support + skin) >= the largest support + 2 skin (the
+    # coarse pairs' 2 support with levels): see list_is_stale
     motion, _ = make_grid(ps, 2.0 * radius)
     motion_cell = np.empty(n, dtype=np.int64)
     cell_of(ps.x, ps.y, n, motion.x0, motion.y0, motion.size, motion.ncx, motion.ncy,
             motion_cell)
-    return NeighbourList(pair_start, pair_j, grid, radius, motion_cell, motion.ncx,
-                         motion.ncy, np.empty((4, motion.ncx * motion.ncy)))
+    return NeighbourList(pair_start, pair_j, grid, radius_t[2] if refined else radius,
+                         motion_cell, motion.ncx, motion.ncy,
+                         np.empty((4, motion.ncx * motion.ncy)))
 
 
 @njit(cache=True, inline="always")

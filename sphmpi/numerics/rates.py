@@ -123,14 +123,15 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     # the constants of the pair classes (levels only); homogeneous tuples index at run time
     ih1, cf1 = kernel_gradient_constants(kernel_code, h * PAIR_CLASS_SCALE[1])
     ih2, cf2 = kernel_gradient_constants(kernel_code, h * PAIR_CLASS_SCALE[2])
-    inv_h_t = (inv_h, ih1, ih2)
-    cf_t = (cf, cf1 * grad_scale, cf2 * grad_scale)
-    s2_t = (s2, s2 * PAIR_CLASS_SCALE[1] ** 2, s2 * PAIR_CLASS_SCALE[2] ** 2)
-    alpha_h_t = (alpha_h, alpha_h * PAIR_CLASS_SCALE[1], alpha_h * PAIR_CLASS_SCALE[2])
-    eps_h2_t = (eps_h2, eps_h2 * PAIR_CLASS_SCALE[1] ** 2, eps_h2 * PAIR_CLASS_SCALE[2] ** 2)
-    delta_hc_t = (delta_hc, delta_hc * PAIR_CLASS_SCALE[1], delta_hc * PAIR_CLASS_SCALE[2])
+    inv_h_t = np.array((inv_h, ih1, ih2))
+    cf_t = np.array((cf, cf1 * grad_scale, cf2 * grad_scale))
+    s2_t = np.array((s2, s2 * PAIR_CLASS_SCALE[1] ** 2, s2 * PAIR_CLASS_SCALE[2] ** 2))
+    alpha_h_t = np.array((alpha_h, alpha_h * PAIR_CLASS_SCALE[1], alpha_h * PAIR_CLASS_SCALE[2]))
+    eps_h2_t = np.array((eps_h2, eps_h2 * PAIR_CLASS_SCALE[1] ** 2, eps_h2 * PAIR_CLASS_SCALE[2] ** 2))
+    delta_hc_t = np.array((delta_hc, delta_hc * PAIR_CLASS_SCALE[1], delta_hc * PAIR_CLASS_SCALE[2]))
     lvi = 0
     s2p, inv_hp, cfp, alpha_hp, eps_h2p, delta_hcp = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
+    s2i, inv_hi, cfi, alpha_hi, eps_h2i, delta_hci = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
     for i in range(n_total):
         xi = x[i]
         yi = y[i]
@@ -142,6 +143,9 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
         mi = m[i]
         if level is not None:
             lvi = level[i]
+            ti = 2 * lvi  # the class of i's pairs of its own level
+            s2i, inv_hi, cfi = s2_t[ti], inv_h_t[ti], cf_t[ti]
+            alpha_hi, eps_h2i, delta_hci = alpha_h_t[ti], eps_h2_t[ti], delta_hc_t[ti]
         axi = 0.0
         ayi = 0.0
         dri = 0.0
@@ -151,13 +155,12 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
             dy = yi - y[j]
             r2 = dx * dx + dy * dy
             if level is not None:
-                t = lvi + level[j]
-                s2p = s2_t[t]
-                inv_hp = inv_h_t[t]
-                cfp = cf_t[t]
-                alpha_hp = alpha_h_t[t]
-                eps_h2p = eps_h2_t[t]
-                delta_hcp = delta_hc_t[t]
+                if level[j] == lvi:
+                    s2p, inv_hp, cfp = s2i, inv_hi, cfi
+                    alpha_hp, eps_h2p, delta_hcp = alpha_hi, eps_h2i, delta_hci
+                else:  # a fine-coarse pair (class 1): only near the interface
+                    s2p, inv_hp, cfp = s2_t[1], inv_h_t[1], cf_t[1]
+                    alpha_hp, eps_h2p, delta_hcp = alpha_h_t[1], eps_h2_t[1], delta_hc_t[1]
             if r2 >= s2p:
                 continue
             f = kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_hp, cfp)
