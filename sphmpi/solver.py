@@ -56,7 +56,7 @@ from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_
                                         reflect_at_plane, velocity_kick)
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, list_is_stale,
                                         sort_owned_by_cell)
-from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
 from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, SlabDomain, balanced_cuts,
                                    particle_work)
@@ -168,6 +168,14 @@ class Simulation:
         self.b = tait_b(cfg.sph.rho0, cfg.sph.c0)
         self.grad_scale = (1.0 / lattice_gradient_factor(cfg.sph.kernel, cfg.sph.h_over_dl)
                            if cfg.sph.gradient_correction == "lattice" else 1.0)
+        #: delta h c0 [m^2/s] of the density diffusion (numerics.rates; 0: off)
+        self._delta_hc = cfg.sph.delta * self.geo.h * cfg.sph.c0
+        #: the pair classes' constants with two resolution levels (else None)
+        self._class_constants = (
+            pair_class_constants(self.geo.kernel_code, self.geo.h, self.geo.support,
+                                 cfg.sph.alpha, cfg.sph.viscosity_eps, self.grad_scale,
+                                 self._delta_hc)
+            if self.geo.refined else None)
         self.grids: ProbeGrids = make_probe_grids(self.geo, cfg.mirror_planes)
         g = self.grids
         # the points of diagnostics(): void grid then probe (the void ones capped)
@@ -292,9 +300,10 @@ class Simulation:
         compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
                       self.nlist.pair_start, self.nlist.pair_j, ps.n_total, geo.kernel_code,
                       geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
-                      self.grad_scale, sph.delta * geo.h * sph.c0,
+                      self.grad_scale, self._delta_hc,
                       ps.kind if self.wall is not None else None,  # adami: free-slip
-                      continuity, momentum, ps.level if geo.refined else None)
+                      continuity, momentum, ps.level if geo.refined else None,
+                      self._class_constants)
 
     def _evaluate_rates(self) -> None:
         """EOS (and the Adami wall), then the momentum equation, and with the predictor

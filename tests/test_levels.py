@@ -12,7 +12,7 @@ from conftest import make_particles
 from sphmpi.config import ConfigError, load_config
 from sphmpi.diagnostics.probes import interpolate_at_points
 from sphmpi.numerics.neighbours import build_neighbour_list, list_radii
-from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
 from sphmpi.physics.eos import tait_b
 from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
 from sphmpi.scene.geometry import build_particles
@@ -74,7 +74,9 @@ def _rates(ps, nl, h: float, support: float, level) -> tuple[np.ndarray, ...]:
     update_eos(ps.rho, ps.p, ps.pob2, ps.cs, ps.n_total, 1000.0, 1484.0, b)
     compute_rates(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.pob2, ps.cs, ps.m, nl.pair_start,
                   nl.pair_j, ps.n_total, WENDLAND, h, support, 0.1, 0.01, ps.ax, ps.ay,
-                  ps.drho, 1.0, 0.0, None, True, True, level)
+                  ps.drho, 1.0, 0.0, None, True, True, level,
+                  None if level is None else
+                  pair_class_constants(WENDLAND, h, support, 0.1, 0.01, 1.0, 0.0))
     return ps.ax.copy(), ps.ay.copy(), ps.drho.copy()
 
 

@@ -56,6 +56,28 @@ def continuity_pair(vdotr: float, f: float, r2: float, rhoi: float, rhoj: float,
     return d_i, d_j
 
 
+@njit(cache=True)
+def pair_class_constants(kernel_code: int, h: float, support: float, alpha: float, eps: float,
+                         grad_scale: float, delta_hc: float) -> np.ndarray:
+    """The constants of ``compute_rates`` for each pair class t (columns 0, 1, 2:
+    h_ij = h PAIR_CLASS_SCALE[t], physics.kernels), shape (6, 3), rows: support^2
+    [m^2], 1/h_ij [1/m], kernel gradient constant x grad_scale [1/m^4], alpha h_ij
+    [m], eps h_ij^2 [m^2], delta h_ij c0 [m^2/s]. Computed once per run: the pair
+    loop reads them from this array (per-pair tuple indexing measured 40% slower)."""
+    out = np.empty((6, 3))
+    for t in range(3):
+        k = PAIR_CLASS_SCALE[t]
+        hk = h * k
+        inv_h, cf = kernel_gradient_constants(kernel_code, hk)
+        out[0, t] = (support * k) ** 2
+        out[1, t] = inv_h
+        out[2, t] = cf * grad_scale
+        out[3, t] = alpha * hk
+        out[4, t] = eps * hk * hk
+        out[5, t] = delta_hc * k
+    return out
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   rho: np.ndarray, pob2: np.ndarray, cs: np.ndarray, m: np.ndarray,
@@ -64,7 +86,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   ax: np.ndarray, ay: np.ndarray, drho: np.ndarray,
                   grad_scale: float = 1.0, delta_hc: float = 0.0,
                   free_slip_kind: np.ndarray | None = None, continuity: bool = True,
-                  momentum: bool = True, level: np.ndarray | None = None) -> None:
+                  momentum: bool = True, level: np.ndarray | None = None,
+                  class_constants: np.ndarray | None = None) -> None:
     """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
 
     For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
@@ -100,8 +123,9 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     ``level`` (the particles' resolution levels, or None for one level) gives
     each pair the mean smoothing length of its class t = level_i + level_j,
     h_ij = h PAIR_CLASS_SCALE[t] (physics.kernels), with its support, viscosity
-    and diffusion constants; ``h`` and ``support`` are those of level 0. None
-    compiles the lookup out: one level runs the same code as before levels.
+    and diffusion constants, ``class_constants`` (``pair_class_constants`` of the
+    same arguments); ``h`` and ``support`` are those of level 0. None compiles the
+    lookup out: one level runs the same code as before levels.
     Hot-loop choices, each measured (benchmarks/NOTES.md): the pair index k runs
     unsigned (no negative-index wrap-around code; pair_j is unsigned too),
     error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one
@@ -120,15 +144,13 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     cf *= grad_scale
     alpha_h = alpha * h
     eps_h2 = eps * h * h
-    # the constants of the pair classes (levels only); homogeneous tuples index at run time
-    ih1, cf1 = kernel_gradient_constants(kernel_code, h * PAIR_CLASS_SCALE[1])
-    ih2, cf2 = kernel_gradient_constants(kernel_code, h * PAIR_CLASS_SCALE[2])
-    inv_h_t = np.array((inv_h, ih1, ih2))
-    cf_t = np.array((cf, cf1 * grad_scale, cf2 * grad_scale))
-    s2_t = np.array((s2, s2 * PAIR_CLASS_SCALE[1] ** 2, s2 * PAIR_CLASS_SCALE[2] ** 2))
-    alpha_h_t = np.array((alpha_h, alpha_h * PAIR_CLASS_SCALE[1], alpha_h * PAIR_CLASS_SCALE[2]))
-    eps_h2_t = np.array((eps_h2, eps_h2 * PAIR_CLASS_SCALE[1] ** 2, eps_h2 * PAIR_CLASS_SCALE[2] ** 2))
-    delta_hc_t = np.array((delta_hc, delta_hc * PAIR_CLASS_SCALE[1], delta_hc * PAIR_CLASS_SCALE[2]))
+    if level is not None:  # rows of the class constants (views: nothing is allocated)
+        s2_t = class_constants[0]
+        inv_h_t = class_constants[1]
+        cf_t = class_constants[2]
+        alpha_h_t = class_constants[3]
+        eps_h2_t = class_constants[4]
+        delta_hc_t = class_constants[5]
     lvi = 0
     s2p, inv_hp, cfp, alpha_hp, eps_h2p, delta_hcp = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
     s2i, inv_hi, cfi, alpha_hi, eps_h2i, delta_hci = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
