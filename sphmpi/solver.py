@@ -61,7 +61,6 @@ from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, SlabDomain, balanced_cuts,
                                    particle_work)
 from sphmpi.physics.eos import tait_b
-from sphmpi.physics.kernels import lattice_gradient_factor
 from sphmpi.scene.boundary import ring_inner_radius, set_farfield_velocity, sink_fit_sums
 from sphmpi.scene.geometry import build_particles, scene_geometry
 from sphmpi.scene.particles import LIQUID, ParticleSet
@@ -166,8 +165,7 @@ class Simulation:
                                  cfg.parallel.axis, self.geo.max_support + self.geo.skin,
                                  cfg.parallel.rebalance_threshold, cfg.mirror_planes)
         self.b = tait_b(cfg.sph.rho0, cfg.sph.c0)
-        self.grad_scale = (1.0 / lattice_gradient_factor(cfg.sph.kernel, cfg.sph.h_over_dl)
-                           if cfg.sph.gradient_correction == "lattice" else 1.0)
+        self.grad_scale = self.geo.grad_scale
         #: delta h c0 [m^2/s] of the density diffusion (numerics.rates; 0: off)
         self._delta_hc = cfg.sph.delta * self.geo.h * cfg.sph.c0
         #: the pair classes' constants with two resolution levels (else None)

@@ -165,14 +165,43 @@ def test_refined_layout(standoff: str) -> None:
     assert ps.n_local < 0.5 * uniform.n_local
     liquid_area = lambda p: np.sum((p.m / p.rho)[p.kind == LIQUID])  # noqa: E731
     assert liquid_area(ps) == pytest.approx(liquid_area(uniform), rel=0.01)
-    # no overlap at the interface: the nearest neighbour of every particle >= dL
+    # no overlap at the interface (relaxed, scene.relax): nearest neighbours >= 0.8 dL
     from scipy.spatial import cKDTree
     d, _ = cKDTree(np.c_[ps.x, ps.y]).query(np.c_[ps.x, ps.y], k=2)
-    assert d[:, 1].min() > 0.999 * dl
+    assert d[:, 1].min() > 0.8 * dl
     if standoff != "none":  # the wall under the coarse region is coarse too, and thicker
         wall = ps.kind == 2
         assert np.any(wall & coarse) and np.any(wall & fine)
         assert ps.y[wall].min() < geo.wall_y - 2 * geo.support
+
+
+@pytest.mark.parametrize("standoff", ["none", "1.2"])
+def test_interface_starts_near_equilibrium(standoff: str) -> None:
+    """At rest at uniform pressure the liquid at the interface feels a spurious force
+    (the lattice's sum of kernel gradients does not vanish there); the set-up
+    relaxation (scene.relax) cuts it from ~24% of the cavity surface's drive to a
+    few per cent (measured at R0/dL 40: 1.7%), and moves no particle far."""
+    from sphmpi.scene.relax import RELAX_BAND
+
+    cfg = load_config(overrides=[f"scene.standoff={standoff}", "scene.resolution=40",
+                                 "scene.liquid_radius=4.0", "scene.fine_radius=2.0"])
+    sim = Simulation(cfg)
+    ps, geo, n = sim.ps, sim.geo, sim.ps.n_local
+    a = np.hypot(ps.ax[:n], ps.ay[:n])
+    r = np.hypot(ps.x[:n], ps.y[:n])
+    liquid = ps.kind[:n] == LIQUID
+    drive = a[liquid & (r < geo.cavity_radius + geo.support)].max()
+    band = liquid & (np.abs(r - geo.fine_radius) < RELAX_BAND * geo.support)
+    assert a[band].max() < 0.03 * drive
+    assert a[band].mean() < 0.005 * drive
+    elsewhere = liquid & ~band & (r > geo.cavity_radius + 2 * geo.support)
+    assert a[elsewhere].max() < 0.01 * drive
+    bare, _ = build_particles(cfg, relax=False)
+    relaxed, _ = build_particles(cfg)
+    shift = np.hypot(relaxed.x - bare.x, relaxed.y - bare.y)
+    assert 0.05 * geo.dl < shift.max() < geo.dl
+    assert np.all(shift[np.abs(np.hypot(bare.x, bare.y) - geo.fine_radius)
+                        > RELAX_BAND * geo.support] == 0.0)
 
 
 def test_fine_radius_errors() -> None:
@@ -200,3 +229,42 @@ def test_refined_free_collapse_matches_uniform_and_rayleigh_plesset() -> None:
     assert t_f == pytest.approx(t_u, rel=3e-3)
     assert t_f == pytest.approx(sim.t_rp, rel=0.01)
     assert out["2.0"]["max_jet_speed"] == pytest.approx(out["none"]["max_jet_speed"], rel=0.05)
+
+
+@pytest.mark.slow
+@pytest.mark.mpi
+def test_checkpoint_resume_with_levels_is_exact(tmp_path) -> None:
+    """Killed after its first checkpoint and resumed, a two-level run (on 2 ranks) is
+    bit for bit the run without the interruption: the levels travel in the checkpoint."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import time
+
+    import xarray as xr
+
+    from test_checkpoint import command, run
+
+    scene = ["--set", "scene.resolution=16", "--set", "scene.fine_radius=2.0",
+             "--set", "output.checkpoint_every=200", "--set", "time.t_end=1.2e-6"]
+    ref, out = tmp_path / "ref", tmp_path / "killed"
+    r = run(2, *scene, "--out", str(ref))
+    assert r.returncode == 0, r.stderr
+    proc = subprocess.Popen(command(2, *scene, "--out", str(out)), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not list((out / "checkpoints").glob("ckpt_*.h5")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=120)
+    r = run(2, "--resume", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "resumed from" in r.stderr
+    s, s_ref = (json.loads((d / "summary.json").read_text()) for d in (out, ref))
+    assert s["n_steps"] == s_ref["n_steps"]
+    ts, ts_ref = (xr.open_dataset(d / "timeseries.nc") for d in (out, ref))
+    for name in ts_ref.data_vars:
+        np.testing.assert_array_equal(ts[name].values, ts_ref[name].values, err_msg=name)

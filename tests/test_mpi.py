@@ -30,13 +30,16 @@ def sphmpi(ranks: int, out: Path, *args: str, env: dict | None = None,
                           env={**os.environ, **(env or {})})
 
 
-@pytest.fixture(scope="module")
-def one_and_two(tmp_path_factory) -> tuple[Path, Path]:
+@pytest.fixture(scope="module", params=[(), ("--set", "scene.fine_radius=2.0")],
+                ids=["one_level", "two_levels"])
+def one_and_two(request, tmp_path_factory) -> tuple[Path, Path, tuple[str, ...]]:
+    """The run on 1 and on 2 ranks, and its extra settings: with one resolution level
+    and with two (whose coarse particles and wider halo cross the cut as well)."""
     base = tmp_path_factory.mktemp("ranks")
     for n in (1, 2):
-        r = sphmpi(n, base / f"n{n}", *SCENE)
+        r = sphmpi(n, base / f"n{n}", *SCENE, *request.param)
         assert r.returncode == 0, r.stderr
-    return base / "n1", base / "n2"
+    return base / "n1", base / "n2", request.param
 
 
 def test_time_series_agree_over_first_steps(one_and_two):
@@ -86,7 +89,8 @@ def test_mass_and_count_conserved_through_migration_and_rebalancing(tmp_path):
 
 
 def test_y_slabs_give_the_same_run(tmp_path, one_and_two):
-    r = sphmpi(2, tmp_path / "y", *SCENE, "--set", "parallel.axis=y", "--set", "time.t_end=3e-7")
+    r = sphmpi(2, tmp_path / "y", *SCENE, *one_and_two[2], "--set", "parallel.axis=y",
+               "--set", "time.t_end=3e-7")
     assert r.returncode == 0, r.stderr
     a = xr.open_dataset(one_and_two[0] / "timeseries.nc")
     b = xr.open_dataset(tmp_path / "y" / "timeseries.nc")

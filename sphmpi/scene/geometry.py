@@ -35,9 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphmpi.config import Config
-from sphmpi.physics.eos import tait_density
-from sphmpi.physics.kernels import KERNEL_CODES, support_radius
+from sphmpi.physics.eos import tait_b, tait_density, tait_pressure
+from sphmpi.physics.kernels import KERNEL_CODES, lattice_gradient_factor, support_radius
 from sphmpi.scene.particles import FARFIELD, LIQUID, WALL, ParticleSet
+from sphmpi.scene.relax import relax_interface
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,9 @@ class SceneGeometry:
     skin: float
     rho_init: float
     kernel_code: int
+    #: factor on every kernel gradient: 1 / the lattice sum with sph.gradient_correction
+    #: = "lattice" (physics.kernels.lattice_gradient_factor), else 1
+    grad_scale: float = 1.0
     #: radius [m] of the fully resolved region (inf: one level, dL everywhere)
     fine_radius: float = math.inf
 
@@ -101,6 +105,8 @@ def scene_geometry(cfg: Config) -> SceneGeometry:
         skin=cfg.sph.skin * dl,
         rho_init=float(tait_density(s.p_inf, cfg.sph.rho0, cfg.sph.c0)),
         kernel_code=KERNEL_CODES[cfg.sph.kernel],
+        grad_scale=(1.0 / lattice_gradient_factor(cfg.sph.kernel, cfg.sph.h_over_dl)
+                    if cfg.sph.gradient_correction == "lattice" else 1.0),
         fine_radius=fine,
     )
 
@@ -118,8 +124,9 @@ def classify(x: np.ndarray, y: np.ndarray, geo: SceneGeometry) -> np.ndarray:
     return kind
 
 
-def build_particles(cfg: Config) -> tuple[ParticleSet, SceneGeometry]:
-    """All particles of the scene on one rank, in lattice order, at rest."""
+def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, SceneGeometry]:
+    """All particles of the scene on one rank, in lattice order, at rest; with two
+    levels the liquid at their interface relaxed (scene.relax; ``relax=False``: not)."""
     geo = scene_geometry(cfg)
     dl = geo.dl
     outer = geo.liquid_radius + geo.shell
@@ -152,6 +159,10 @@ def build_particles(cfg: Config) -> tuple[ParticleSet, SceneGeometry]:
         kind=kind.astype(np.int8), pid=np.arange(n, dtype=np.int64), n_local=n,
         level=level,
     )
+    if geo.refined and relax:
+        p = float(tait_pressure(geo.rho_init, cfg.sph.rho0, tait_b(cfg.sph.rho0, cfg.sph.c0)))
+        relax_interface(ps, geo.fine_radius, dl, geo.support, geo.kernel_code, geo.h,
+                        geo.grad_scale, p / geo.rho_init**2, mirrors)
     return ps, geo
 
 

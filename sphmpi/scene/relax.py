@@ -1,0 +1,114 @@
+"""Set-up relaxation of the interface between two resolution levels.
+
+On the lattice, liquid at rest at uniform pressure is in equilibrium: the
+pressure force of the momentum equation (paper Eq 3),
+
+    a_i = -sum_j m_j (P/rho^2 + P/rho^2) grad_i W_ij = -(2P/rho^2) sum_j m_j grad_i W_ij,
+
+vanishes because sum_j m_j grad_i W_ij does, by symmetry. Where the lattice
+changes from dL to 2 dL (scene.fine_radius) it does not: at R0/dL = 40 the
+particles there start with accelerations of up to a quarter of the cavity
+surface's drive. The liquid barely damps sound (alpha = 0.1), so that start-up
+noise rings through the scene for the whole collapse and perturbs the wall
+pressure peaks (benchmarks/NOTES.md, item 14).
+
+``relax_interface`` moves the liquid particles within ``RELAX_BAND`` fine
+supports of the interface down the gradient of E = sum_pairs m_i m_j W_ij,
+whose gradient is -rho^2/(2P) times that force: x_i += beta a_i, with beta set so
+that the fastest particle first moves ``RELAX_STEP`` dL, for ``RELAX_ITERATIONS``
+steps; their neighbours (and their mirror images on the symmetry planes) stay
+where they are. Masses and densities are kept. It runs once, at set-up, on the
+whole lattice (every rank does the same and gets the same positions).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sphmpi.numerics.neighbours import build_neighbour_list
+from sphmpi.numerics.rates import compute_rates, pair_class_constants
+from sphmpi.scene.particles import LIQUID, ParticleSet
+
+#: half-width of the relaxed band around the interface [fine supports]
+RELAX_BAND = 3.0
+#: the first step's largest displacement [dL]; the later ones scale with the force
+RELAX_STEP = 0.05
+#: gradient steps (measured at R0/dL = 40: the band's largest spurious acceleration
+#: falls from 24% to ~2% of the cavity surface's drive in 100, its mean from 4% to 0.3%)
+RELAX_ITERATIONS = 100
+
+
+def _with_mirrors(x: np.ndarray, y: np.ndarray, planes: tuple[str, ...], width: float
+                  ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, bool]]]:
+    """x, y followed by mirror images of the points within ``width`` of each plane
+    ("x": x = 0, "y": y = 0; a later plane mirrors earlier images too), and the
+    (source index, flip_x) list that rebuilds the images."""
+    images = []
+    for plane in planes:
+        flip_x = plane == "x"
+        src = np.nonzero((x if flip_x else y) < width)[0]
+        images.append((src, flip_x))
+        x = np.concatenate([x, -x[src] if flip_x else x[src]])
+        y = np.concatenate([y, y[src] if flip_x else -y[src]])
+    return x, y, images
+
+
+def _refresh_mirrors(x: np.ndarray, y: np.ndarray, n: int,
+                     images: list[tuple[np.ndarray, bool]]) -> None:
+    start = n
+    for src, flip_x in images:
+        k = len(src)
+        x[start:start + k] = -x[src] if flip_x else x[src]
+        y[start:start + k] = y[src] if flip_x else -y[src]
+        start += k
+
+
+def relax_interface(ps: ParticleSet, fine_radius: float, dl: float, support: float,
+                    kernel_code: int, h: float, grad_scale: float, pob2: float,
+                    planes: tuple[str, ...], iterations: int = RELAX_ITERATIONS
+                    ) -> tuple[float, float]:
+    """Relax the liquid near the interface r = ``fine_radius`` [m] of ``ps`` (all
+    particles owned, lattice of spacing ``dl`` [m] with levels) in place.
+
+    ``support`` [m] and ``h`` [m] are level 0's, ``pob2`` = P/rho^2 [m^3/(kg s^2)]
+    of the uniform initial state, ``planes`` the symmetry planes. Returns the
+    largest spurious acceleration [m/s^2] of the relaxed particles before and after.
+    """
+    n = ps.n_local
+    r = np.hypot(ps.x[:n], ps.y[:n])
+    reach = RELAX_BAND * support + 2.0 * support  # the band and its coarse neighbours
+    sub = np.nonzero(np.abs(r - fine_radius) < reach)[0]
+    moving = (ps.kind[sub] == LIQUID) & (np.abs(r[sub] - fine_radius) < RELAX_BAND * support)
+    m = len(sub)
+    x, y, images = _with_mirrors(ps.x[sub], ps.y[sub], planes, 2.0 * support)
+    take = np.concatenate([sub] + [sub[src] for src, _ in images]) if images else sub
+    nt = len(x)
+    work = ParticleSet(x=x, y=y, vx=np.zeros(nt), vy=np.zeros(nt), rho=ps.rho[take].copy(),
+                       m=ps.m[take].copy(), kind=ps.kind[take].copy(),
+                       pid=np.arange(nt, dtype=np.int64), n_local=nt,
+                       level=ps.level[take].copy())
+    work.pob2[:] = pob2
+    table = pair_class_constants(kernel_code, h, support, 0.0, 0.01, grad_scale, 0.0)
+    idx = np.nonzero(moving)[0]
+    before = after = 0.0
+    beta = 0.0
+    for it in range(iterations + 1):
+        _refresh_mirrors(work.x, work.y, m, images)
+        nl = build_neighbour_list(work, support, 0.0, sort=False, refined=True)
+        # zero velocities: no viscosity, no density change; ax, ay = the pressure force
+        compute_rates(work.x, work.y, work.vx, work.vy, work.rho, work.pob2, work.cs,
+                      work.m, nl.pair_start, nl.pair_j, nt, kernel_code, h, support, 0.0,
+                      0.01, work.ax, work.ay, work.drho, grad_scale, 0.0, None, False, True,
+                      work.level, table)
+        a = np.hypot(work.ax[idx], work.ay[idx])
+        after = float(a.max()) if len(a) else 0.0
+        if it == 0:
+            before = after
+            beta = RELAX_STEP * dl / before if before > 0 else 0.0
+        if it == iterations or beta == 0.0:
+            break
+        work.x[idx] += beta * work.ax[idx]
+        work.y[idx] += beta * work.ay[idx]
+    ps.x[sub] = work.x[:m]
+    ps.y[sub] = work.y[:m]
+    return before, after
