@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sphmpi.numerics.neighbours import build_neighbour_list
+from sphmpi.numerics.neighbours import build_neighbour_list, list_is_stale
 from sphmpi.numerics.rates import compute_rates, pair_class_constants
 from sphmpi.scene.particles import LIQUID, ParticleSet
 
@@ -92,9 +92,12 @@ def relax_interface(ps: ParticleSet, fine_radius: float, dl: float, support: flo
     idx = np.nonzero(moving)[0]
     before = after = 0.0
     beta = 0.0
+    skin = 0.3 * dl  # the list is rebuilt only when the moves may have made it stale
+    nl = build_neighbour_list(work, support, skin, sort=False, refined=True)
     for it in range(iterations + 1):
         _refresh_mirrors(work.x, work.y, m, images)
-        nl = build_neighbour_list(work, support, 0.0, sort=False, refined=True)
+        if list_is_stale(work, nl, skin):
+            nl = build_neighbour_list(work, support, skin, sort=False, refined=True)
         # zero velocities: no viscosity, no density change; ax, ay = the pressure force
         compute_rates(work.x, work.y, work.vx, work.vy, work.rho, work.pob2, work.cs,
                       work.m, nl.pair_start, nl.pair_j, nt, kernel_code, h, support, 0.0,
