@@ -268,3 +268,18 @@ def test_checkpoint_resume_with_levels_is_exact(tmp_path) -> None:
     ts, ts_ref = (xr.open_dataset(d / "timeseries.nc") for d in (out, ref))
     for name in ts_ref.data_vars:
         np.testing.assert_array_equal(ts[name].values, ts_ref[name].values, err_msg=name)
+
+
+def test_relaxation_leaves_the_cavity_surface_alone() -> None:
+    """At low resolution the relaxed band reaches the cavity (R0/dL 10, fine_radius
+    1.5: the band starts at 0.72 R0); the particles within two supports of it keep
+    their lattice positions, since their free-surface force is the collapse's drive
+    (relaxing them too stopped this collapse from happening within 1.6 t_RP)."""
+    cfg = load_config(overrides=["scene.resolution=10", "scene.standoff=none",
+                                 "scene.liquid_radius=2.5", "scene.fine_radius=1.5"])
+    bare, geo = build_particles(cfg, relax=False)
+    relaxed, _ = build_particles(cfg)
+    shift = np.hypot(relaxed.x - bare.x, relaxed.y - bare.y)
+    r = np.hypot(bare.x, bare.y)
+    assert shift.max() > 0.05 * geo.dl
+    assert np.all(shift[r < geo.cavity_radius + 2 * geo.support] == 0.0)

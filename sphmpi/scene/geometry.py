@@ -161,8 +161,8 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
     )
     if geo.refined and relax:
         p = float(tait_pressure(geo.rho_init, cfg.sph.rho0, tait_b(cfg.sph.rho0, cfg.sph.c0)))
-        relax_interface(ps, geo.fine_radius, dl, geo.support, geo.kernel_code, geo.h,
-                        geo.grad_scale, p / geo.rho_init**2, mirrors)
+        relax_interface(ps, geo.fine_radius, geo.cavity_radius, dl, geo.support,
+                        geo.kernel_code, geo.h, geo.grad_scale, p / geo.rho_init**2, mirrors)
     return ps, geo
 
 

@@ -13,7 +13,8 @@ noise rings through the scene for the whole collapse and perturbs the wall
 pressure peaks (benchmarks/NOTES.md, item 14).
 
 ``relax_interface`` moves the liquid particles within ``RELAX_BAND`` fine
-supports of the interface down the gradient of E = sum_pairs m_i m_j W_ij,
+supports of the interface (but not those within two supports of the cavity,
+whose free-surface force is the drive of the collapse) down the gradient of E = sum_pairs m_i m_j W_ij,
 whose gradient is -rho^2/(2P) times that force: x_i += beta a_i, with beta set so
 that the fastest particle first moves ``RELAX_STEP`` dL, for ``RELAX_ITERATIONS``
 steps; their neighbours (and their mirror images on the symmetry planes) stay
@@ -63,12 +64,13 @@ def _refresh_mirrors(x: np.ndarray, y: np.ndarray, n: int,
         start += k
 
 
-def relax_interface(ps: ParticleSet, fine_radius: float, dl: float, support: float,
-                    kernel_code: int, h: float, grad_scale: float, pob2: float,
-                    planes: tuple[str, ...], iterations: int = RELAX_ITERATIONS
+def relax_interface(ps: ParticleSet, fine_radius: float, cavity_radius: float, dl: float,
+                    support: float, kernel_code: int, h: float, grad_scale: float,
+                    pob2: float, planes: tuple[str, ...], iterations: int = RELAX_ITERATIONS
                     ) -> tuple[float, float]:
     """Relax the liquid near the interface r = ``fine_radius`` [m] of ``ps`` (all
-    particles owned, lattice of spacing ``dl`` [m] with levels) in place.
+    particles owned, lattice of spacing ``dl`` [m] with levels, the cavity of radius
+    ``cavity_radius`` [m] at the origin) in place.
 
     ``support`` [m] and ``h`` [m] are level 0's, ``pob2`` = P/rho^2 [m^3/(kg s^2)]
     of the uniform initial state, ``planes`` the symmetry planes. Returns the
@@ -78,7 +80,8 @@ def relax_interface(ps: ParticleSet, fine_radius: float, dl: float, support: flo
     r = np.hypot(ps.x[:n], ps.y[:n])
     reach = RELAX_BAND * support + 2.0 * support  # the band and its coarse neighbours
     sub = np.nonzero(np.abs(r - fine_radius) < reach)[0]
-    moving = (ps.kind[sub] == LIQUID) & (np.abs(r[sub] - fine_radius) < RELAX_BAND * support)
+    moving = ((ps.kind[sub] == LIQUID) & (np.abs(r[sub] - fine_radius) < RELAX_BAND * support)
+              & (r[sub] > cavity_radius + 2.0 * support))
     m = len(sub)
     x, y, images = _with_mirrors(ps.x[sub], ps.y[sub], planes, 2.0 * support)
     take = np.concatenate([sub] + [sub[src] for src, _ in images]) if images else sub
