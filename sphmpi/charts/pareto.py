@@ -37,7 +37,7 @@ HELP = "error against cost (core-seconds) of the method variants, log-log, Paret
 
 __all__ = ["HELP", "NAME", "add_arguments", "load_accuracy", "pareto_front", "run"]
 
-_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*", "h", "p", "8", "d")
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*", "h", "p", "d", "8")  # no "8" (reads as "o") before 14 variants
 _LABELS = {
     "tc_error": "|t_c - t_RP| / t_RP  [1]",
     "rms": "RMS of (R_eq - R_RP) / R0, t < t_RP  [1]",
