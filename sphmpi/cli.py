@@ -139,6 +139,8 @@ def run_scene(cfg: Config, log: Any, checkpoint: Any = None) -> tuple[dict, Any]
                   "density": ps.rho[:n],
                   "pressure": s.b * ((ps.rho[:n] / cfg.sph.rho0) ** 7 - 1.0),
                   "kind": ps.kind[:n], "id": ps.pid[:n]}
+        if s.geo.refined:  # two resolution levels: each particle's smoothing length
+            fields["h"] = cfg.h * 2.0 ** ps.level[:n]
         parts = comm.gather(fields, root=0)
         if writer:
             whole = {k: np.concatenate([p[k] for p in parts]) for k in fields}

@@ -283,3 +283,24 @@ def test_relaxation_leaves_the_cavity_surface_alone() -> None:
     r = np.hypot(bare.x, bare.y)
     assert shift.max() > 0.05 * geo.dl
     assert np.all(shift[r < geo.cavity_radius + 2 * geo.support] == 0.0)
+
+
+def test_snapshots_carry_the_smoothing_length(tmp_path) -> None:
+    """With two levels a snapshot has each particle's h [m] (h and 2h), so that the
+    levels show in ParaView or OVITO; one-level snapshots stay as they were."""
+    import h5py
+
+    from conftest import run_cli_process
+
+    out = tmp_path / "run"
+    r = run_cli_process("run", "--set", "scene.resolution=10", "--set", "scene.fine_radius=2.0",
+                        "--set", "output.snapshot_every=20", "--set", "time.t_end=3e-8",
+                        "--out", out)
+    assert r.returncode == 0, r.stderr
+    snaps = sorted((out / "snapshots").glob("*.h5"))
+    assert snaps
+    with h5py.File(snaps[-1]) as f:
+        h = f["h"][:]
+        assert f["h"].attrs["units"] == "m"
+    cfg = load_config(overrides=["scene.resolution=10"])
+    np.testing.assert_allclose(np.unique(h), [cfg.h, 2 * cfg.h], rtol=1e-14)
