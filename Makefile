@@ -7,7 +7,8 @@ RANKS  ?= 2
 OUT    ?= out
 
 .PHONY: setup run test test-fast bench validate clean campaign-smoke campaign-resolution \
-	campaign-standoff campaign-highres paper chart-stability bench-lammps chart-accuracy-speed
+	campaign-standoff campaign-highres campaign-levels paper chart-stability bench-lammps \
+	chart-accuracy-speed
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -57,7 +58,7 @@ bench-lammps: $(STAMP) $(LAMMPS_VENV)/bin/lmp
 campaign-smoke: $(STAMP)
 	$(BIN)/sphmpi campaign run campaigns/smoke.toml --jobs 2 --out $(OUT)/campaigns/smoke
 
-campaign-resolution campaign-standoff campaign-highres: campaign-%: $(STAMP)
+campaign-resolution campaign-standoff campaign-highres campaign-levels: campaign-%: $(STAMP)
 	$(BIN)/sphmpi campaign run campaigns/$*.toml --jobs 1 --out $(OUT)/campaigns/$*
 
 # The paper's figures (docs/results.md, docs/figures/): run the campaigns behind them, one
