@@ -24,14 +24,13 @@ Two resolution levels (scene.geometry): a particle of level L has smoothing
 length h 2^L, and a pair takes the mean of its two, h_ij = (h_i + h_j)/2, so
 that W_ij = W(r, h_ij) is symmetric and the pair terms stay antisymmetric
 (momentum is conserved as with one h). With levels 0 and 1 the pair class
-t = L_i + L_j (0, 1, 2) fixes h_ij = h (1 + t/2): ``pair_smoothing_lengths``.
+t = L_i + L_j (0, 1, 2) fixes h_ij = h (1 + t/2): ``PAIR_CLASS_SCALE``.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 KERNEL_CODES: dict[str, int] = {"lucy": 0, "cubic_spline": 1, "wendland_c2": 2}
@@ -68,10 +67,6 @@ def lattice_gradient_factor(kernel: str, h_over_dl: float) -> float:
 #: fine-coarse and coarse-coarse pairs
 PAIR_CLASS_SCALE = (1.0, 1.5, 2.0)
 
-
-def pair_smoothing_lengths(h: float) -> np.ndarray:
-    """h_ij [m] of the pair classes t = 0, 1, 2: h, 1.5 h, 2 h."""
-    return h * np.array(PAIR_CLASS_SCALE)
 
 
 def support_radius(kernel: str, h: float) -> float:
