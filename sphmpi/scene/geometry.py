@@ -172,14 +172,19 @@ def coarsen_outside(x: np.ndarray, y: np.ndarray, fine_radius: float, dl: float,
     r >= ``fine_radius`` [m] by one point at the centre; blocks have edges at
     x = 2 dL i and y = y_base + 2 dL k. Returns (x, y, level): the kept fine points
     (level 0), then the block centres (level 1), each coarse point once."""
-    bx = np.floor(x / (2.0 * dl))
-    by = np.floor((y - y_base) / (2.0 * dl))
+    i = np.rint(x / dl - 0.5).astype(np.int64)  # lattice indices: x = (i + 1/2) dL
+    k = np.rint((y - y_base) / dl - 0.5).astype(np.int64)
+    bx, by = i // 2, k // 2
     cx = (bx + 0.5) * 2.0 * dl
     cy = y_base + (by + 0.5) * 2.0 * dl
     coarse = np.hypot(cx, cy) >= fine_radius
-    blocks = np.unique(np.stack([bx[coarse], by[coarse]], 1), axis=0)
-    xc = (blocks[:, 0] + 0.5) * 2.0 * dl
-    yc = y_base + (blocks[:, 1] + 0.5) * 2.0 * dl
+    # one point per coarse block: its lower-left one, in (bx, by) order
+    first = coarse & (i % 2 == 0) & (k % 2 == 0)
+    fbx, fby = bx[first], by[first]
+    order = np.argsort((fbx - fbx.min()) * (fby.max() - fby.min() + 1) + (fby - fby.min()),
+                       kind="stable") if len(fbx) else np.empty(0, np.int64)
+    xc = (fbx[order] + 0.5) * 2.0 * dl
+    yc = y_base + (fby[order] + 0.5) * 2.0 * dl
     level = np.concatenate([np.zeros(np.count_nonzero(~coarse), np.int8),
                             np.ones(len(xc), np.int8)])
     return np.concatenate([x[~coarse], xc]), np.concatenate([y[~coarse], yc]), level
