@@ -391,8 +391,8 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
                   "step, half domain, liquid radius 4 R0, t_end = auto: the collapse detected "
                   "and the wall pressure decayed), the same with two resolution levels "
                   "(scene.fine_radius = 2: twice the spacing beyond 2 R0, opt-in), and other "
-                  "steps/integrators for comparison. LAMMPS: the paper's settings on the full domain for the same "
-                  "physical time (t_end of the default run) at dt = 1e-10 s. Repeats "
+                  "steps/integrators for comparison. LAMMPS: the paper's settings on the "
+                  "full domain for the same physical time (t_end of the default run) at dt = 1e-10 s. Repeats "
                   "alternate between all rows.", "",
                   "| code | particles | steps | simulated time [us] | process s (median) | "
                   "repeats [s] | LAMMPS / this | t_c [us] | peak wall pressure [MPa] | "

@@ -88,7 +88,7 @@ def test_mixed_pair_uses_the_mean_smoothing_length() -> None:
                                     (1.6, (0, 1), None), (1.2, (0, 0), None),
                                     (1.7, (1, 1), 2.0)]:
         x = np.array([0.0, r_over_s * SUPPORT])
-        y = np.array([0.0, 0.3 * SUPPORT * 0.1])
+        y = np.array([0.0, 0.03 * SUPPORT])  # off the x axis: both components count
         ps = make_particles(x, y, vx=np.array([3.0, -2.0]), vy=np.array([0.5, 1.0]),
                             rho=np.array([1001.0, 1003.0]), m=np.array([1e-9, 4e-9]))
         ps.level[:] = levels
@@ -216,7 +216,7 @@ def test_fine_radius_errors() -> None:
 @pytest.mark.slow
 def test_refined_free_collapse_matches_uniform_and_rayleigh_plesset() -> None:
     """Measured at R0/dL 20, 5 MPa, R_S 4 R0 (quarter domain): t_c 1.8028 us uniform,
-    1.8018 us with fine_radius = 2 (2.4x fewer particles); Eq 6 gives 1.8112 us."""
+    1.8019 us with fine_radius = 2 (2123 against 5179 particles); Eq 6 gives 1.8112 us."""
     out = {}
     for fr in ("none", "2.0"):
         cfg = load_config(overrides=["scene.resolution=20", "scene.standoff=none",

@@ -37,7 +37,8 @@ HELP = "error against cost (core-seconds) of the method variants, log-log, Paret
 
 __all__ = ["HELP", "NAME", "add_arguments", "load_accuracy", "pareto_front", "run"]
 
-_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*", "h", "p", "d", "8")  # no "8" (reads as "o") before 14 variants
+#: one per variant; the octagon "8" reads as the circle "o", so it comes last
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*", "h", "p", "d", "8")
 _LABELS = {
     "tc_error": "|t_c - t_RP| / t_RP  [1]",
     "rms": "RMS of (R_eq - R_RP) / R0, t < t_RP  [1]",

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphmpi.config import Config
-from sphmpi.physics.eos import tait_b, tait_density, tait_pressure
+from sphmpi.physics.eos import tait_density
 from sphmpi.physics.kernels import KERNEL_CODES, lattice_gradient_factor, support_radius
 from sphmpi.scene.particles import FARFIELD, LIQUID, WALL, ParticleSet
 from sphmpi.scene.relax import relax_interface
@@ -160,9 +160,9 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
         level=level,
     )
     if geo.refined and relax:
-        p = float(tait_pressure(geo.rho_init, cfg.sph.rho0, tait_b(cfg.sph.rho0, cfg.sph.c0)))
         relax_interface(ps, geo.fine_radius, geo.cavity_radius, dl, geo.support,
-                        geo.kernel_code, geo.h, geo.grad_scale, p / geo.rho_init**2, mirrors)
+                        geo.kernel_code, geo.h, geo.grad_scale,
+                        cfg.scene.p_inf / geo.rho_init**2, mirrors)
     return ps, geo
 
 

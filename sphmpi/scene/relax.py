@@ -14,20 +14,25 @@ pressure peaks (benchmarks/NOTES.md, item 14).
 
 ``relax_interface`` moves the liquid particles within ``RELAX_BAND`` fine
 supports of the interface (but not those within two supports of the cavity,
-whose free-surface force is the drive of the collapse) down the gradient of E = sum_pairs m_i m_j W_ij,
-whose gradient is -rho^2/(2P) times that force: x_i += beta a_i, with beta set so
-that the fastest particle first moves ``RELAX_STEP`` dL, for ``RELAX_ITERATIONS``
-steps; their neighbours (and their mirror images on the symmetry planes) stay
-where they are. Masses and densities are kept. It runs once, at set-up, on the
-whole lattice (every rank does the same and gets the same positions).
+whose free-surface force is the drive of the collapse) down the gradient of
+E = sum_pairs m_i m_j W_ij, whose gradient is -rho^2/(2P) times that force:
+x_i += beta a_i, with beta set so that the fastest particle first moves
+``RELAX_STEP`` dL, for ``RELAX_ITERATIONS`` steps. Their neighbours stay where
+they are; the mirror images on the symmetry planes come from the run's own
+mechanism (a one-rank ``parallel.slabs.SlabDomain``) and follow the moves.
+Masses and densities are kept. It runs once, at set-up, on the whole lattice
+(every rank does the same and gets the same positions).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from mpi4py import MPI
 
-from sphmpi.numerics.neighbours import build_neighbour_list, list_is_stale
+from sphmpi.log import ensure_mpi
+from sphmpi.numerics.neighbours import NeighbourList, build_neighbour_list, list_is_stale
 from sphmpi.numerics.rates import compute_rates, pair_class_constants
+from sphmpi.parallel.slabs import SlabDomain
 from sphmpi.scene.particles import LIQUID, ParticleSet
 
 #: half-width of the relaxed band around the interface [fine supports]
@@ -37,31 +42,6 @@ RELAX_STEP = 0.05
 #: gradient steps (measured at R0/dL = 40: the band's largest spurious acceleration
 #: falls from 24% to ~2% of the cavity surface's drive in 100, its mean from 4% to 0.3%)
 RELAX_ITERATIONS = 100
-
-
-def _with_mirrors(x: np.ndarray, y: np.ndarray, planes: tuple[str, ...], width: float
-                  ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, bool]]]:
-    """x, y followed by mirror images of the points within ``width`` of each plane
-    ("x": x = 0, "y": y = 0; a later plane mirrors earlier images too), and the
-    (source index, flip_x) list that rebuilds the images."""
-    images = []
-    for plane in planes:
-        flip_x = plane == "x"
-        src = np.nonzero((x if flip_x else y) < width)[0]
-        images.append((src, flip_x))
-        x = np.concatenate([x, -x[src] if flip_x else x[src]])
-        y = np.concatenate([y, y[src] if flip_x else -y[src]])
-    return x, y, images
-
-
-def _refresh_mirrors(x: np.ndarray, y: np.ndarray, n: int,
-                     images: list[tuple[np.ndarray, bool]]) -> None:
-    start = n
-    for src, flip_x in images:
-        k = len(src)
-        x[start:start + k] = -x[src] if flip_x else x[src]
-        y[start:start + k] = y[src] if flip_x else -y[src]
-        start += k
 
 
 def relax_interface(ps: ParticleSet, fine_radius: float, cavity_radius: float, dl: float,
@@ -80,32 +60,37 @@ def relax_interface(ps: ParticleSet, fine_radius: float, cavity_radius: float, d
     r = np.hypot(ps.x[:n], ps.y[:n])
     reach = RELAX_BAND * support + 2.0 * support  # the band and its coarse neighbours
     sub = np.nonzero(np.abs(r - fine_radius) < reach)[0]
-    moving = ((ps.kind[sub] == LIQUID) & (np.abs(r[sub] - fine_radius) < RELAX_BAND * support)
-              & (r[sub] > cavity_radius + 2.0 * support))
+    idx = np.nonzero((ps.kind[sub] == LIQUID)
+                     & (np.abs(r[sub] - fine_radius) < RELAX_BAND * support)
+                     & (r[sub] > cavity_radius + 2.0 * support))[0]
     m = len(sub)
-    x, y, images = _with_mirrors(ps.x[sub], ps.y[sub], planes, 2.0 * support)
-    take = np.concatenate([sub] + [sub[src] for src, _ in images]) if images else sub
-    nt = len(x)
-    work = ParticleSet(x=x, y=y, vx=np.zeros(nt), vy=np.zeros(nt), rho=ps.rho[take].copy(),
-                       m=ps.m[take].copy(), kind=ps.kind[take].copy(),
-                       pid=np.arange(nt, dtype=np.int64), n_local=nt,
-                       level=ps.level[take].copy())
-    work.pob2[:] = pob2
-    table = pair_class_constants(kernel_code, h, support, 0.0, 0.01, grad_scale, 0.0)
-    idx = np.nonzero(moving)[0]
-    before = after = 0.0
-    beta = 0.0
+    work = ParticleSet(x=ps.x[sub].copy(), y=ps.y[sub].copy(), vx=np.zeros(m), vy=np.zeros(m),
+                       rho=ps.rho[sub].copy(), m=ps.m[sub].copy(), kind=ps.kind[sub].copy(),
+                       pid=np.arange(m, dtype=np.int64), n_local=m, level=ps.level[sub].copy())
+    work.rhoe[:] = work.rho  # what ghosts carry (parallel.slabs); vxe = vye = 0
     skin = 0.3 * dl  # the list is rebuilt only when the moves may have made it stale
-    nl = build_neighbour_list(work, support, skin, sort=False, refined=True)
+    # the mirror images on the symmetry planes as in a run: one rank's slab domain
+    ensure_mpi()
+    domain = SlabDomain(MPI.COMM_SELF, "x", 2.0 * support + skin, 0.0, planes)
+    table = pair_class_constants(kernel_code, h, support, 0.0, 0.01, grad_scale, 0.0)
+
+    def rebuild() -> NeighbourList:
+        domain.migrate(work)  # one rank: drops the images
+        domain.build_halo(work)
+        work.pob2[: work.n_total] = pob2
+        return build_neighbour_list(work, support, skin, sort=False, refined=True)
+
+    nl = rebuild()
+    before = after = beta = 0.0
     for it in range(iterations + 1):
-        _refresh_mirrors(work.x, work.y, m, images)
+        domain.exchange_ghosts(work)  # the images follow the moved particles
         if list_is_stale(work, nl, skin):
-            nl = build_neighbour_list(work, support, skin, sort=False, refined=True)
+            nl = rebuild()
         # zero velocities: no viscosity, no density change; ax, ay = the pressure force
-        compute_rates(work.x, work.y, work.vx, work.vy, work.rho, work.pob2, work.cs,
-                      work.m, nl.pair_start, nl.pair_j, nt, kernel_code, h, support, 0.0,
-                      0.01, work.ax, work.ay, work.drho, grad_scale, 0.0, None, False, True,
-                      work.level, table)
+        compute_rates(work.x, work.y, work.vxe, work.vye, work.rhoe, work.pob2, work.cs,
+                      work.m, nl.pair_start, nl.pair_j, work.n_total, kernel_code, h, support,
+                      0.0, 0.01, work.ax, work.ay, work.drho, grad_scale, 0.0, None, False,
+                      True, work.level, table)
         a = np.hypot(work.ax[idx], work.ay[idx])
         after = float(a.max()) if len(a) else 0.0
         if it == 0:
