@@ -31,9 +31,9 @@ listed too.
 
 Time to solution (``--no-tts`` skips it): the whole gamma = 1.2, 5 MPa,
 R0/dL = 40 collapse on 2 ranks: sphmpi with its default method (Wendland C2,
-symplectic integrator at CFL 0.5, half domain, early stop), the same with two
-resolution levels (``scene.fine_radius = 2``, opt-in), and at CFL 1.0 and with
-the predictor integrator for comparison (``TTS_RUNS``), against LAMMPS
+symplectic integrator at CFL 0.5, half domain, two resolution levels, early
+stop), the same on one level (``scene.fine_radius = "none"``), and at CFL 1.0
+and with the predictor integrator for comparison (``TTS_RUNS``), against LAMMPS
 with the paper's settings run for the same physical time (t_end of the default
 run). That favours LAMMPS: the
 paper's method collapses later than the default one (benchmarks/results/
@@ -280,12 +280,13 @@ def wendland_cutoff_rate(resolution: int, steps: int, repeats: int, lammps: Path
 #: the sphmpi runs of the time-to-solution table: (label, --set overrides); the first is
 #: the recommended default, the others show what the step and the integrator buy
 TTS_RUNS: list[tuple[str, list[str]]] = [
-    ("sphmpi default (symplectic, CFL 0.5)", []),
-    ("sphmpi default, two levels (scene.fine_radius = 2)", ["scene.fine_radius=2.0"]),
-    ("sphmpi two levels, CFL 1.0", ["scene.fine_radius=2.0", "time.cfl=1.0"]),
-    ("sphmpi symplectic, CFL 1.0", ["time.cfl=1.0"]),
-    ("sphmpi predictor, CFL 0.25 (the default until session 4)",
-     ["time.integrator=predictor", "time.cfl=0.25"]),
+    ("sphmpi default (symplectic, CFL 0.5, two levels)", []),
+    ("sphmpi one level (scene.fine_radius = none, the default until session 7)",
+     ["scene.fine_radius=none"]),
+    ("sphmpi default at CFL 1.0", ["time.cfl=1.0"]),
+    ("sphmpi one level, CFL 1.0", ["scene.fine_radius=none", "time.cfl=1.0"]),
+    ("sphmpi one level, predictor, CFL 0.25 (the default until session 4)",
+     ["scene.fine_radius=none", "time.integrator=predictor", "time.cfl=0.25"]),
 ]
 
 
@@ -389,8 +390,8 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
                   "2 ranks", "",
                   "sphmpi: its default method (Wendland C2, symplectic integrator, CFL 0.5 "
                   "step, half domain, liquid radius 4 R0, t_end = auto: the collapse detected "
-                  "and the wall pressure decayed), the same with two resolution levels "
-                  "(scene.fine_radius = 2: twice the spacing beyond 2 R0, opt-in), and other "
+                  "and the wall pressure decayed; scene.fine_radius = auto: twice the "
+                  "spacing beyond 2 R0), the same on one level, and other "
                   "steps/integrators for comparison. LAMMPS: the paper's settings on the "
                   "full domain for the same physical time (t_end of the default run) at dt = 1e-10 s. Repeats "
                   "alternate between all rows.", "",
@@ -412,12 +413,12 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
                   f"**Time to solution LAMMPS / sphmpi default = {pt / po:.2f}** (whole "
                   f"processes). The default run: {s['n_neighbour_builds']} neighbour-list "
                   f"builds in {s['n_steps']} steps."]
-        levels = runs.get(TTS_RUNS[1][0])
-        if levels is not None:
-            lines += ["", f"**With two levels: LAMMPS / sphmpi = "
-                      f"{pt / statistics.median(levels.process):.2f}** "
-                      f"({levels.particles} particles, "
-                      f"{levels.extra['n_neighbour_builds']} builds in {levels.steps} steps)."]
+        uniform = runs.get(TTS_RUNS[1][0])
+        if uniform is not None:
+            lines += ["", f"**On one level: LAMMPS / sphmpi = "
+                      f"{pt / statistics.median(uniform.process):.2f}** "
+                      f"({uniform.particles} particles, "
+                      f"{uniform.extra['n_neighbour_builds']} builds in {uniform.steps} steps)."]
         timing = s.get("timing")
         if timing:
             loop = float(s["wall_seconds"])

@@ -27,12 +27,13 @@ BIN = Path(sys.executable).parent
 
 VARIANTS: dict[str, list[str]] = {
     "default": [],
+    # one resolution level (the default until session 7: fine_radius "auto" is 2 R0 here)
+    "uniform": ["--set", "scene.fine_radius=none"],
     # the default before session 4: LAMMPS's predictor integrator at CFL 0.25
     "predictor_cfl0.25": ["--set", "time.integrator=predictor", "--set", "time.cfl=0.25"],
     "predictor_cfl0.5": ["--set", "time.integrator=predictor", "--set", "time.cfl=0.5"],
     "symplectic_cfl1": ["--set", "time.cfl=1.0"],
-    # two resolution levels: twice the spacing beyond 2 R0 / 1.5 R0 (scene.fine_radius)
-    "fine_radius2": ["--set", "scene.fine_radius=2.0"],
+    # two resolution levels, twice the spacing beyond 1.5 R0 (the default's is 2 R0)
     "fine_radius1.5": ["--set", "scene.fine_radius=1.5"],
     "paper": ["--preset", "paper"],
     "paper_Rs10": ["--preset", "paper", "--set", "scene.liquid_radius=10"],

@@ -77,7 +77,10 @@ def make_cases(resolutions: list[int], kernels: list[str], presets: list[str]) -
     cases = []
     for res in resolutions:
         for k in kernels:
-            cases.append(Case(f"{k}", None, [f"scene.resolution={res}", f"sph.kernel={k}"]))
+            # the kernels on one level: per-pair costs on the uniform lattice, comparable
+            # with the earlier tables and with the floor's counts (benchmarks/floor.py)
+            cases.append(Case(f"{k}", None, [f"scene.resolution={res}", f"sph.kernel={k}",
+                                             "scene.fine_radius=none"]))
         for p in presets:
             cases.append(Case(f"{p} preset", p, [f"scene.resolution={res}"]))
     return cases

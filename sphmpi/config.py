@@ -69,8 +69,9 @@ class SceneConfig:
     boundary: str = "pressure"
     symmetry: str = "auto"
     #: radius [R0] of the fully resolved region; beyond it the liquid, the far-field
-    #: ring and the wall have twice the spacing (scene.geometry); "none": dL everywhere
-    fine_radius: float | str = "none"
+    #: ring and the wall have twice the spacing (scene.geometry); "none": dL everywhere;
+    #: "auto": AUTO_FINE_RADIUS where the scene admits it (:func:`resolve_fine_radius`)
+    fine_radius: float | str = "auto"
 
 
 @dataclass(frozen=True)
@@ -218,9 +219,9 @@ OPTIONS: dict[str, dict[str, Option]] = {
             "", f"must be one of {', '.join(SYMMETRIES)} (auto: quarter without a wall, "
             "else half)", lambda v: v in SYMMETRIES),
         "fine_radius": Option(
-            "R0", 'must be "none" (full resolution everywhere) or a radius in (1.2, 50] '
-            "cavity radii (beyond it particles have twice the spacing)",
-            lambda v: v == "none" or (_pos(v) and 1.2 < v <= 50),
+            "R0", 'must be "auto", "none" (full resolution everywhere) or a radius in '
+            "(1.2, 50] cavity radii (beyond it particles have twice the spacing)",
+            lambda v: v in ("auto", "none") or (_pos(v) and 1.2 < v <= 50),
             "it is in units of the cavity radius R0, e.g. 2.0"),
     },
     "sph": {
@@ -306,7 +307,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # dt = "cfl" (unused otherwise); also the value the preset's campaign cases were
         # run with (the default then), so that they keep their identity
         "time": {"dt": 1e-10, "integrator": "predictor", "cfl": 0.25},
-        "scene": {"boundary": "fixed_shell"},
+        "scene": {"boundary": "fixed_shell", "fine_radius": "none"},
     },
 }
 
@@ -412,8 +413,40 @@ def build_config(layers: Mapping[str, Mapping[str, Any]]) -> Config:
             values[key] = value
         parts[section] = cls(**values)
     cfg = Config(**parts)
+    # stored resolved, so that every output (and a campaign case's identity) holds the
+    # radius the run used
+    cfg = dataclasses.replace(cfg, scene=dataclasses.replace(
+        cfg.scene, fine_radius=resolve_fine_radius(cfg)))
     _check_consistency(cfg)
     return cfg
+
+
+#: the fine region's radius [R0] of scene.fine_radius = "auto": validated over paper
+#: Fig 4's matrix, R0/dL 10-80 and against Eq 6 (benchmarks/NOTES.md, item 14)
+AUTO_FINE_RADIUS = 2.0
+#: "auto" keeps one level below this liquid radius [R0]: a coarse ring under 1 R0 thick
+#: saves little and puts the level interface near the far-field boundary
+AUTO_MIN_LIQUID_RADIUS = 3.0
+
+
+def resolve_fine_radius(cfg: Config) -> float | str:
+    """scene.fine_radius with "auto" resolved: AUTO_FINE_RADIUS [R0] if the scene admits
+    two levels (sph.wall is not "adami", whose wall extrapolation assumes one smoothing
+    length; liquid_radius >= AUTO_MIN_LIQUID_RADIUS; a coarse ring at least three coarse
+    kernel supports thick), else "none". Other values are returned as they are."""
+    s = cfg.scene
+    if s.fine_radius != "auto":
+        return s.fine_radius
+    coarse_support = 2.0 * _support_dl(cfg) / s.resolution  # [R0]
+    if (cfg.sph.wall == "adami" or s.liquid_radius < AUTO_MIN_LIQUID_RADIUS
+            or s.liquid_radius - AUTO_FINE_RADIUS < 3.0 * coarse_support):
+        return "none"
+    return AUTO_FINE_RADIUS
+
+
+def _support_dl(cfg: Config) -> float:
+    """The kernel support [dL]: h for Lucy, 2h for the others."""
+    return cfg.sph.h_over_dl * (1.0 if cfg.sph.kernel == "lucy" else 2.0)
 
 
 def _check_consistency(cfg: Config) -> None:
@@ -425,7 +458,7 @@ def _check_consistency(cfg: Config) -> None:
     if s.symmetry == "quarter" and cfg.has_wall:
         raise ConfigError("scene.symmetry = 'quarter' needs the free collapse (standoff = "
                           "\"none\"): a wall breaks the up-down symmetry; use 'half'")
-    support = cfg.sph.h_over_dl * (1.0 if cfg.sph.kernel == "lucy" else 2.0)
+    support = _support_dl(cfg)
     if s.fine_radius != "none":
         if float(s.fine_radius) >= s.liquid_radius:
             raise ConfigError(f"scene.fine_radius = {s.fine_radius} is not inside the liquid "
@@ -453,6 +486,6 @@ def _check_consistency(cfg: Config) -> None:
 def estimated_particles(cfg: Config) -> float:
     """Rough particle count of the scene (liquid + boundary) for memory checks."""
     s = cfg.scene
-    support = cfg.sph.h_over_dl * (1.0 if cfg.sph.kernel == "lucy" else 2.0)
+    support = _support_dl(cfg)
     outer = s.liquid_radius + (support + 1.0) / s.resolution
     return math.pi * (outer**2 - 1.0) * s.resolution**2

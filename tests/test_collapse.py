@@ -168,7 +168,9 @@ def test_mass_and_particles_conserved(any_run: Run) -> None:
     ser, ps, s = any_run.series, any_run.sim.ps, any_run.summary
     mass = ser["liquid_mass"]
     assert len(mass) > 20
-    assert np.all(mass == mass[0])  # fixed masses: exactly constant
+    # fixed masses: constant to round-off (sym4 and wall4 have two resolution levels,
+    # masses m and 4m, whose sum's order moves its last bits as particles re-sort)
+    np.testing.assert_allclose(mass, mass[0], rtol=1e-14, atol=0.0)
     # the reported mass is that of the whole scene, also when only a half or a
     # quarter of it is simulated (mirror planes): compare with the full build
     full = dataclasses.replace(any_run.cfg, scene=dataclasses.replace(any_run.cfg.scene,
@@ -260,7 +262,11 @@ def test_no_liquid_crosses_the_wall_before_collapse(wall4: Run) -> None:
     gap = np.array(wall4.track_gap)
     tc = wall4.summary["collapse_time"]
     assert len(t) == wall4.summary["n_steps"] + 1
-    assert gap[0] == pytest.approx(0.5 * wall4.cfg.dl, rel=1e-9)  # first row half a spacing up
+    # the first row starts half a spacing up; under the cavity exactly, where the set-up
+    # relaxation of the level interface (at 2 R0) does not reach. Next to the wall at the
+    # interface it moved one particle 0.3 dL down at this R0/dL of 12 (0.001 dL at 40).
+    assert wall4.track_gap_under[0] == pytest.approx(0.5 * wall4.cfg.dl, rel=1e-9)
+    assert gap[0] > 0.15 * wall4.cfg.dl  # measured 0.20 dL
     assert gap[t <= tc].min() > 0.0  # measured min 0.41 dL
 
 

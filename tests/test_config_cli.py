@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from conftest import run_cli_process
-from sphmpi.config import (OPTIONS, PRESETS, SECTIONS, Config, ConfigError, build_config,
-                           load_config, parse_override)
+from sphmpi.config import (AUTO_FINE_RADIUS, OPTIONS, PRESETS, SECTIONS, Config, ConfigError,
+                           build_config, load_config, parse_override)
 from sphmpi.io import config_to_toml
 
 # ============================================================================ bad input via the CLI
@@ -124,7 +124,10 @@ def test_usage_error_hint_names_a_real_command(tmp_path: Path) -> None:
 
 def test_defaults_are_the_documented_scene() -> None:
     cfg = load_config()
-    assert cfg == Config()
+    # the defaults, with scene.fine_radius = "auto" resolved (two levels, validated)
+    assert Config().scene.fine_radius == "auto"
+    assert cfg == dataclasses.replace(Config(), scene=dataclasses.replace(
+        Config().scene, fine_radius=AUTO_FINE_RADIUS))
     s, sph = cfg.scene, cfg.sph
     assert (s.cavity_radius, s.p_inf, s.standoff, s.resolution) == (100e-6, 5e6, 1.2, 40)
     assert (sph.kernel, sph.h_over_dl, sph.alpha) == ("wendland_c2", 1.3, 0.1)
@@ -148,7 +151,8 @@ def test_layering_defaults_preset_file_extra_set(tmp_path: Path) -> None:
     paper = load_config(preset="paper")
     assert paper.sph.kernel == "lucy" and paper.sph.alpha == 1.0
     assert paper.time.dt == 1e-10 and paper.scene.boundary == "fixed_shell"
-    assert paper.scene == dataclasses.replace(Config().scene, boundary="fixed_shell")
+    assert paper.scene == dataclasses.replace(Config().scene, boundary="fixed_shell",
+                                              fine_radius="none")
     for section, values in PRESETS["paper"].items():
         for key, value in values.items():
             assert getattr(getattr(paper, section), key) == value

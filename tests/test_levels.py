@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from conftest import make_particles
-from sphmpi.config import ConfigError, load_config
+from sphmpi.config import AUTO_FINE_RADIUS, Config, ConfigError, load_config
 from sphmpi.diagnostics.probes import interpolate_at_points
 from sphmpi.numerics.neighbours import build_neighbour_list, list_radii
 from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
 from sphmpi.physics.eos import tait_b
 from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
-from sphmpi.scene.geometry import build_particles
+from sphmpi.scene.geometry import build_particles, scene_geometry
 from sphmpi.scene.particles import LIQUID
 from sphmpi.solver import Simulation
 from test_neighbours import SKIN, SUPPORT, _brute_force_pairs, _cloud, _list_pairs
@@ -151,7 +151,7 @@ def _scene(*sets: str):
 def test_refined_layout(standoff: str) -> None:
     """Coarse particles (mass rho (2 dL)^2) replace 2 x 2 blocks beyond fine_radius;
     the liquid's area is kept, no two particles come closer than dL."""
-    uniform, geo = _scene(f"scene.standoff={standoff}")
+    uniform, geo = _scene(f"scene.standoff={standoff}", "scene.fine_radius=none")
     ps, geo2 = _scene(f"scene.standoff={standoff}", "scene.fine_radius=2.0")
     dl, r0 = geo.dl, geo.cavity_radius
     r = np.hypot(ps.x, ps.y)
@@ -211,6 +211,34 @@ def test_fine_radius_errors() -> None:
         load_config(overrides=["scene.fine_radius=1.0"])
     with pytest.raises(ConfigError, match="adami"):
         load_config(overrides=["scene.fine_radius=2.0", "sph.wall=adami"])
+    with pytest.raises(ConfigError, match='"auto", "none"'):
+        load_config(overrides=["scene.fine_radius=fine"])
+
+
+@pytest.mark.parametrize("sets, expected", [
+    ([], AUTO_FINE_RADIUS),                                   # the default scene, R_S 5 R0
+    (["scene.liquid_radius=4.0", "scene.standoff=none"], AUTO_FINE_RADIUS),
+    (["sph.wall=adami"], "none"),                             # one smoothing length only
+    (["scene.liquid_radius=2.5"], "none"),                    # below AUTO_MIN_LIQUID_RADIUS
+    # a 1 R0 coarse ring is under three coarse supports (3 x 5.2 dL) at R0/dL 10, not at 20
+    (["scene.liquid_radius=3.0", "scene.resolution=10"], "none"),
+    (["scene.liquid_radius=3.0", "scene.resolution=20"], AUTO_FINE_RADIUS),
+    (["scene.fine_radius=1.5"], 1.5),                         # explicit values stand
+    (["scene.fine_radius=none"], "none"),
+])
+def test_auto_fine_radius_resolves_where_the_scene_admits_two_levels(sets, expected) -> None:
+    cfg = load_config(overrides=sets)
+    assert cfg.scene.fine_radius == expected
+    assert cfg.to_dict()["scene"]["fine_radius"] == expected  # outputs hold the resolved value
+    assert scene_geometry(cfg).refined == (expected != "none")
+
+
+def test_paper_preset_and_direct_config_resolve_the_same() -> None:
+    assert load_config(preset="paper").scene.fine_radius == "none"
+    # a Config built without load_config still holds "auto"; the geometry resolves it
+    assert Config().scene.fine_radius == "auto"
+    assert scene_geometry(Config()).fine_radius == pytest.approx(
+        AUTO_FINE_RADIUS * Config().scene.cavity_radius)
 
 
 @pytest.mark.slow

@@ -30,7 +30,7 @@ def sphmpi(ranks: int, out: Path, *args: str, env: dict | None = None,
                           env={**os.environ, **(env or {})})
 
 
-@pytest.fixture(scope="module", params=[(), ("--set", "scene.fine_radius=2.0")],
+@pytest.fixture(scope="module", params=[("--set", "scene.fine_radius=none"), ("--set", "scene.fine_radius=2.0")],
                 ids=["one_level", "two_levels"])
 def one_and_two(request, tmp_path_factory) -> tuple[Path, Path, tuple[str, ...]]:
     """The run on 1 and on 2 ranks, and its extra settings: with one resolution level
@@ -74,7 +74,7 @@ def test_mass_and_count_conserved_through_migration_and_rebalancing(tmp_path):
     r = sphmpi(2, out, "--set", "scene.resolution=12", "--set", "scene.standoff=0.6",
                "--set", "scene.p_inf=5e7", "--set", "parallel.axis=y",
                "--set", "parallel.rebalance_threshold=0.001",
-               "--set", "output.snapshot_every=400")
+               "--set", "output.snapshot_every=150")
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["n_rebalances"] >= 1

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sphmpi.config import Config
+from sphmpi.config import Config, resolve_fine_radius
 from sphmpi.physics.eos import tait_density
 from sphmpi.physics.kernels import KERNEL_CODES, lattice_gradient_factor, support_radius
 from sphmpi.scene.particles import FARFIELD, LIQUID, WALL, ParticleSet
@@ -92,7 +92,8 @@ def scene_geometry(cfg: Config) -> SceneGeometry:
     dl = cfg.dl
     support = support_radius(cfg.sph.kernel, cfg.h)
     d = None if s.standoff == "none" else float(s.standoff) * s.cavity_radius
-    fine = math.inf if s.fine_radius == "none" else float(s.fine_radius) * s.cavity_radius
+    fine_r0 = resolve_fine_radius(cfg)  # as stored, unless cfg was built without load_config
+    fine = math.inf if fine_r0 == "none" else float(fine_r0) * s.cavity_radius
     coarse = 2.0 if math.isfinite(fine) else 1.0  # spacing and support of the outer level
     return SceneGeometry(
         cavity_radius=s.cavity_radius,
