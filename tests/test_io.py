@@ -9,6 +9,8 @@ import base64
 import json
 import math
 import os
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
@@ -77,6 +79,27 @@ def test_timeseries_round_trip(tmp_path: Path) -> None:
     expected["output"]["restart"] = "none"  # TOML has no null
     assert back == expected
     assert list(tmp_path.iterdir()) == [path]
+
+
+def test_a_run_imports_neither_scipy_integrate_nor_xarray(tmp_path: Path) -> None:
+    """Set-up (the Rayleigh-Plesset time) and writing the time series need neither;
+    their imports cost ~0.7 s of every run's start-up and end."""
+    code = ("import sys\n"
+            "from sphmpi.config import load_config\n"
+            "from sphmpi.solver import Simulation\n"
+            "from sphmpi.io import write_timeseries\n"
+            "cfg = load_config(overrides=['scene.resolution=8', 'scene.liquid_radius=2.5'])\n"
+            "sim = Simulation(cfg)\n"
+            "sim.record()\n"
+            f"write_timeseries({str(tmp_path / 'ts.nc')!r}, sim.series_arrays(), "
+            "cfg.to_dict(), {})\n"
+            "print(sorted(m for m in ('scipy.integrate', 'xarray', 'pandas') "
+            "if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+    with xr.open_dataset(tmp_path / "ts.nc") as ds:
+        assert ds["time"].attrs["axis"] == "T"
 
 
 def test_timeseries_rejects_unknown_and_ragged(tmp_path: Path) -> None:

@@ -120,6 +120,17 @@ def test_early_time_series(ratio: float) -> None:
     assert sol.velocity[i] / (acc0 * sol.time[i]) == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("r_inf_over_r0", [2.5, 4.0, 10.0, 50.0])
+@pytest.mark.parametrize("stop_fraction", [0.01, 0.1, 0.5])
+def test_runge_kutta_collapse_time_matches_the_scipy_solution(r_inf_over_r0: float,
+                                                              stop_fraction: float) -> None:
+    """rayleigh_collapse_time (classical RK, no scipy: what a run calls) against the
+    DOP853 solution at rtol 1e-12 (measured differences 0.4-5e-12)."""
+    tc = rayleigh_collapse_time(R0, P_INF, RHO, r_inf_over_r0 * R0, stop_fraction=stop_fraction)
+    sol = solve_rayleigh_plesset(R0, P_INF, RHO, r_inf_over_r0 * R0, stop_fraction=stop_fraction)
+    assert tc == pytest.approx(sol.collapse_time, rel=2e-11)
+
+
 # ---------------------------------------------------------------------------
 # 2. Dimensional scaling
 # ---------------------------------------------------------------------------

@@ -22,7 +22,10 @@ so ``collapse_time / T`` depends only on ``r_inf / R0`` and ``stop_fraction``.
 Integration uses :func:`scipy.integrate.solve_ivp` (DOP853, ``rtol = 1e-12``)
 from ``x = 1, x' = 0`` to the terminal event ``x = stop_fraction``; the right
 hand side is regular there (it is singular only at ``R -> 0``), so the event
-time is accurate to ~1e-11 relative.
+time is accurate to ~1e-11 relative. :func:`rayleigh_collapse_time`, which every
+run needs (for its time limit), integrates the same equation with classical
+Runge-Kutta steps instead, so that a run does not import scipy (~0.3 s); the two
+agree to ~1e-12 (tests/test_rayleigh_plesset.py).
 
 All quantities are SI: m, s, Pa, kg/m^3.
 """
@@ -35,8 +38,6 @@ from typing import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.integrate import solve_ivp
-from scipy.interpolate import CubicHermiteSpline
 
 __all__ = [
     "RayleighPlessetSolution",
@@ -106,6 +107,8 @@ class RayleighPlessetSolution:
             if self._interpolant is not None:
                 out[ok] = self._interpolant(flat[ok])
             else:
+                from scipy.interpolate import CubicHermiteSpline
+
                 spline = CubicHermiteSpline(self.time, self.radius, self.velocity)
                 out[ok] = spline(flat[ok])
         return out.reshape(t_arr.shape)
@@ -152,17 +155,71 @@ def _check_inputs(
         raise ValueError(f"stop_fraction must satisfy 0 < stop_fraction < 1, got {stop_fraction!r}")
 
 
-def _solve_dimensionless(eps: float, stop_fraction: float):
-    """Integrate the dimensionless equation; return (OdeSolution, tau_c)."""
+def _acceleration(x: float, v: float, eps: float) -> float:
+    """x'' of the dimensionless Eq 6 at x = R/R0, v = x'."""
+    return (1.0 - 0.5 * v * v * (1.0 - eps * eps * x * x)) / (x * math.log(eps * x)) - v * v / x
+
+
+def _tau_max(eps: float, stop_fraction: float) -> float:
     # Dimensionless first integral without the 1/r_inf^2 term gives
     # x'^2 ln(1/(eps x)) = (1 - x^2)/x^2, so tau_c is O(sqrt(ln(1/eps))); the
-    # 1/r_inf^2 term only speeds the collapse up. The bound below is generous.
-    tau_max = 10.0 * (1.0 + math.sqrt(math.log(1.0 / (eps * stop_fraction))))
+    # 1/r_inf^2 term only speeds the collapse up. The bound is generous.
+    return 10.0 * (1.0 + math.sqrt(math.log(1.0 / (eps * stop_fraction))))
+
+
+def _rk4_step(x: float, v: float, h: float, eps: float) -> tuple[float, float]:
+    k1x, k1v = v, _acceleration(x, v, eps)
+    k2x, k2v = v + 0.5 * h * k1v, _acceleration(x + 0.5 * h * k1x, v + 0.5 * h * k1v, eps)
+    k3x, k3v = v + 0.5 * h * k2v, _acceleration(x + 0.5 * h * k2x, v + 0.5 * h * k2v, eps)
+    k4x, k4v = v + h * k3v, _acceleration(x + h * k3x, v + h * k3v, eps)
+    return (x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
+            v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+
+
+def _collapse_tau(eps: float, stop_fraction: float) -> float:
+    """tau_c of the dimensionless equation by classical Runge-Kutta (no scipy).
+
+    Steps are h = 2e-3 while x changes slowly and shrink with the time scale x/|x'|
+    of the final collapse (h <= 5e-3 x/|x'|); the step that crosses x = stop_fraction
+    is cut by secant iterations on its own length."""
+    x, v, tau = 1.0, 0.0, 0.0
+    tau_max = _tau_max(eps, stop_fraction)
+    while tau < tau_max:
+        h = min(2e-3, 5e-3 * x / abs(v)) if v != 0.0 else 2e-3
+        xn, vn = _rk4_step(x, v, h, eps)
+        if xn > stop_fraction:
+            x, v, tau = xn, vn, tau + h
+            continue
+        # x(s) over the step is smooth and monotonic: regula falsi (Illinois) on s
+        lo, f_lo, hi, f_hi = 0.0, x - stop_fraction, h, xn - stop_fraction
+        s, kept = hi, 0
+        for _ in range(100):
+            if f_hi == 0.0 or hi - lo <= 1e-15 * h:
+                break
+            s = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+            f_s = _rk4_step(x, v, s, eps)[0] - stop_fraction
+            if f_s > 0.0:
+                lo, f_lo = s, f_s
+                f_hi, kept = (0.5 * f_hi if kept == 1 else f_hi), 1
+            else:
+                hi, f_hi = s, f_s
+                f_lo, kept = (0.5 * f_lo if kept == -1 else f_lo), -1
+            if abs(f_s) < 1e-15:
+                break
+        return tau + s
+    raise RuntimeError(f"Rayleigh-Plesset integration did not reach R = {stop_fraction} R0 "
+                       f"by tau = {tau_max:.3g}")
+
+
+def _solve_dimensionless(eps: float, stop_fraction: float):
+    """Integrate the dimensionless equation; return (OdeSolution, tau_c)."""
+    from scipy.integrate import solve_ivp  # here: only the full solution needs scipy
+
+    tau_max = _tau_max(eps, stop_fraction)
 
     def rhs(_tau: float, y: np.ndarray) -> np.ndarray:
         x, v = y
-        acc = (1.0 - 0.5 * v * v * (1.0 - eps * eps * x * x)) / (x * math.log(eps * x)) - v * v / x
-        return np.array([v, acc])
+        return np.array([v, _acceleration(x, v, eps)])
 
     def reached(_tau: float, y: np.ndarray) -> float:
         return y[0] - stop_fraction
@@ -277,8 +334,7 @@ def rayleigh_collapse_time(
     """
     _check_inputs(cavity_radius, p_inf, rho, r_inf, p_b, stop_fraction)
     t_scale = cavity_radius * math.sqrt(rho / (p_inf - p_b))
-    _, tau_c = _solve_dimensionless(cavity_radius / r_inf, float(stop_fraction))
-    return t_scale * tau_c
+    return t_scale * _collapse_tau(cavity_radius / r_inf, float(stop_fraction))
 
 
 def rms_radius_error(sol: RayleighPlessetSolution, t: ArrayLike, r_eq: ArrayLike) -> float:

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
-if TYPE_CHECKING:  # xarray costs ~1 s of import: loaded only when a file is written
+if TYPE_CHECKING:  # xarray costs ~0.4 s of import: only readers of the file need it
     import xarray as xr
 
 from .atomic import atomic_path
@@ -214,9 +214,11 @@ def write_timeseries(path: str | os.PathLike[str], series: Mapping[str, np.ndarr
     time = np.asarray(series["time"], dtype=np.float64)
     if time.ndim != 1:
         raise ValueError(f"'time' must be 1-D, got shape {time.shape}")
-    import xarray as xr
+    # netCDF4 directly, not xarray: the file is the same, and a run does not pay xarray's
+    # and pandas' import (~0.4 s) to write it; readers use xarray.open_dataset
+    import netCDF4
 
-    data_vars: dict[str, xr.Variable] = {}
+    variables: dict[str, tuple[np.ndarray, dict[str, str]]] = {}
     for name, values in series.items():
         arr = np.asarray(values)
         if arr.shape != time.shape:
@@ -225,12 +227,8 @@ def write_timeseries(path: str | os.PathLike[str], series: Mapping[str, np.ndarr
         if arr.dtype == bool:
             arr = arr.astype(np.int8)
         units, long_name = VARIABLES[name]
-        if name != "time":
-            data_vars[name] = xr.Variable(("time",), arr,
-                                          attrs={"units": units, "long_name": long_name})
-    t_units, t_long = VARIABLES["time"]
-    coords = {"time": xr.Variable(("time",), time,
-                                  attrs={"units": t_units, "long_name": t_long, "axis": "T"})}
+        variables[name] = (arr, {"units": units, "long_name": long_name})
+    variables["time"] = (time, {**variables["time"][1], "axis": "T"})
 
     global_attrs: dict[str, AttrValue] = {"Conventions": "CF-1.10"}
     global_attrs.update(flatten_config(config))
@@ -238,11 +236,17 @@ def write_timeseries(path: str | os.PathLike[str], series: Mapping[str, np.ndarr
     for key, value in attrs.items():
         global_attrs[key] = _attr_value(value)
 
-    ds = xr.Dataset(data_vars, coords=coords, attrs=global_attrs)
-    # No fill values: NaN means "not defined at this step" and stays NaN.
-    encoding = {name: {"_FillValue": None} for name in [*data_vars, "time"]}
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+        with netCDF4.Dataset(tmp, "w", format="NETCDF4") as nc:
+            nc.createDimension("time", len(time))
+            for name in ["time", *sorted(set(variables) - {"time"})]:
+                arr, var_attrs = variables[name]
+                # no fill value: NaN means "not defined at this step" and stays NaN
+                var = nc.createVariable(name, arr.dtype, ("time",), fill_value=False,
+                                        contiguous=True)
+                var.setncatts(var_attrs)
+                var[:] = arr
+            nc.setncatts(global_attrs)
 
 
 def read_config_from_attrs(ds: xr.Dataset) -> dict[str, dict[str, Any]]:
