@@ -484,8 +484,14 @@ def _check_consistency(cfg: Config) -> None:
 
 
 def estimated_particles(cfg: Config) -> float:
-    """Rough particle count of the scene (liquid + boundary) for memory checks."""
+    """Rough particle count of the full scene (liquid + boundary; no symmetry reduction)
+    for memory checks and cost estimates: the area outside the cavity up to the shell
+    over dL^2, and beyond scene.fine_radius over (2 dL)^2 (two levels)."""
     s = cfg.scene
-    support = _support_dl(cfg)
-    outer = s.liquid_radius + (support + 1.0) / s.resolution
-    return math.pi * (outer**2 - 1.0) * s.resolution**2
+    fine = resolve_fine_radius(cfg)
+    coarse = 1.0 if fine == "none" else 2.0
+    outer = s.liquid_radius + coarse * (_support_dl(cfg) + 1.0) / s.resolution  # [R0]
+    if fine == "none":
+        return math.pi * (outer**2 - 1.0) * s.resolution**2
+    f = float(fine)
+    return math.pi * ((f * f - 1.0) + (outer**2 - f * f) / 4.0) * s.resolution**2

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import make_particles
-from sphmpi.config import AUTO_FINE_RADIUS, Config, ConfigError, load_config
+from sphmpi.config import (AUTO_FINE_RADIUS, Config, ConfigError, estimated_particles,
+                           load_config)
 from sphmpi.diagnostics.probes import interpolate_at_points
 from sphmpi.numerics.neighbours import build_neighbour_list, list_radii
 from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
@@ -231,6 +232,17 @@ def test_auto_fine_radius_resolves_where_the_scene_admits_two_levels(sets, expec
     assert cfg.scene.fine_radius == expected
     assert cfg.to_dict()["scene"]["fine_radius"] == expected  # outputs hold the resolved value
     assert scene_geometry(cfg).refined == (expected != "none")
+
+
+@pytest.mark.parametrize("fine", ["none", "2.0"])
+def test_particle_estimate_follows_the_levels(fine: str) -> None:
+    """The memory check's estimate counts coarse particles at a quarter of the density
+    (measured, free scene, R_S 4 R0, R0/dL 20: 20700 / 20716 and 8485 / 8492)."""
+    cfg = load_config(overrides=["scene.resolution=20", "scene.liquid_radius=4.0",
+                                 "scene.standoff=none", "scene.symmetry=none",
+                                 f"scene.fine_radius={fine}"])
+    ps, _ = build_particles(cfg, relax=False)
+    assert estimated_particles(cfg) == pytest.approx(ps.n_local, rel=0.05)
 
 
 def test_paper_preset_and_direct_config_resolve_the_same() -> None:
