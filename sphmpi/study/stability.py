@@ -55,8 +55,9 @@ from sphmpi.config import KERNELS, ConfigError, build_config
 NAME = "stability"
 HELP = "scan kernel x time step x alpha x h/dL for numerical stability (stability.nc/.csv)"
 
-#: the scene of every point: small free collapse (see the module doc)
-SCENE: dict[str, Any] = {"liquid_radius": 3.0, "symmetry": "quarter"}
+#: the scene of every point: small free collapse (see the module doc), on one level
+#: (fine_radius "auto" would give two levels to the kernels of short support only)
+SCENE: dict[str, Any] = {"liquid_radius": 3.0, "symmetry": "quarter", "fine_radius": "none"}
 P_INF = 5e6          # [Pa]
 RESOLUTION = 10      # R0/dL
 #: the paper's fixed time step [s]
