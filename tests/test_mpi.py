@@ -30,8 +30,8 @@ def sphmpi(ranks: int, out: Path, *args: str, env: dict | None = None,
                           env={**os.environ, **(env or {})})
 
 
-@pytest.fixture(scope="module", params=[("--set", "scene.fine_radius=none"), ("--set", "scene.fine_radius=2.0")],
-                ids=["one_level", "two_levels"])
+@pytest.fixture(scope="module", ids=["one_level", "two_levels"],
+                params=[("--set", "scene.fine_radius=none"), ("--set", "scene.fine_radius=2.0")])
 def one_and_two(request, tmp_path_factory) -> tuple[Path, Path, tuple[str, ...]]:
     """The run on 1 and on 2 ranks, and its extra settings: with one resolution level
     and with two (whose coarse particles and wider halo cross the cut as well)."""
