@@ -262,8 +262,11 @@ def wendland_cutoff_rate(resolution: int, steps: int, repeats: int, lammps: Path
     text = (ldir / "in.cavity").read_text()
     cutoff = re.search(r"pair_coeff\s+\* \* \S+ \S+ \S+ (\S+)", text).group(1)
     (ldir / "in.cavity").write_text(text.replace(f" {cutoff}\n", f" {support:.17g}\n", 1))
+    # one level: the same lattice as LAMMPS's (the default's two levels are timed in
+    # time_to_solution)
     sets = [*SCENE_SETS, f"scene.resolution={resolution}", f"time.dt={PAPER_DT}",
-            f"time.t_end={(steps - 0.5) * PAPER_DT:.17g}", "output.every=100"]
+            f"time.t_end={(steps - 0.5) * PAPER_DT:.17g}", "output.every=100",
+            "scene.fine_radius=none"]
     ours, theirs = Timing(), Timing()
     for rep in range(repeats):
         loop, wall, s = run_sphmpi(work / "sphmpi_wendland", 1, sets, None)
@@ -370,7 +373,7 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
         o, t = wide
         lines += ["", "## Wendland C2 against LAMMPS with the same cutoff (2.6 dL), 1 rank", "",
                   "sphmpi: Wendland C2, support 2.6 dL, lattice gradient correction, alpha 0.1, "
-                  "dt 1e-10 s (its default method but for the fixed dt). LAMMPS: its Lucy "
+                  "dt 1e-10 s (its default method but for the fixed dt and one resolution level). LAMMPS: its Lucy "
                   "kernel with cutoff 2.6 dL (LAMMPS's SPH package has no Wendland kernel; "
                   "the pair count is what costs).", "",
                   "| code | particles | half-list pairs/particle | loop s | particle-steps/s |",
