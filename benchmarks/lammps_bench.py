@@ -373,8 +373,8 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
         o, t = wide
         lines += ["", "## Wendland C2 against LAMMPS with the same cutoff (2.6 dL), 1 rank", "",
                   "sphmpi: Wendland C2, support 2.6 dL, lattice gradient correction, alpha 0.1, "
-                  "dt 1e-10 s (its default method but for the fixed dt and one resolution level). LAMMPS: its Lucy "
-                  "kernel with cutoff 2.6 dL (LAMMPS's SPH package has no Wendland kernel; "
+                  "dt 1e-10 s (its default method but for the fixed dt and one resolution "
+                  "level). LAMMPS: its Lucy kernel with cutoff 2.6 dL (LAMMPS's SPH package has no Wendland kernel; "
                   "the pair count is what costs).", "",
                   "| code | particles | half-list pairs/particle | loop s | particle-steps/s |",
                   "|---|---|---|---|---|",
