@@ -239,12 +239,13 @@ def throughput(resolutions: list[int], ranks_list: list[int], steps: int, repeat
 def half_list_pairs(resolution: int, preset: str | None) -> float:
     """Pairs per particle of sphmpi's Verlet half list (support + skin) at t = 0, the
     quantity LAMMPS prints as "Ave neighs/atom" (``preset`` "paper": Lucy at 1.3 dL;
-    None: the default Wendland C2 at 2.6 dL)."""
+    None: the default Wendland C2 at 2.6 dL), on one level as the runs it describes."""
     from sphmpi.config import load_config
     from sphmpi.numerics.neighbours import build_neighbour_list
     from sphmpi.scene.geometry import build_particles
 
-    cfg = load_config(overrides=[*SCENE_SETS, f"scene.resolution={resolution}"], preset=preset)
+    cfg = load_config(overrides=[*SCENE_SETS, f"scene.resolution={resolution}",
+                                 "scene.fine_radius=none"], preset=preset)
     ps, geo = build_particles(cfg)
     return build_neighbour_list(ps, geo.support, geo.skin).n_pairs / ps.n_local
 
