@@ -354,7 +354,9 @@ def test_cli_validate(tmp_path: Path) -> None:
     assert val["rayleigh_plesset_collapse_time"] == pytest.approx(t_rp, rel=1e-10)
     assert val["collapse_time"] == summary["collapse_time"]
     err = (val["collapse_time"] - t_rp) / t_rp
-    assert val["collapse_time_relative_error"] == pytest.approx(err, rel=1e-9, abs=1e-15)
+    # validate scores against the DOP853 solution, t_rp here is the RK4 time of a run:
+    # they agree to ~5e-12 (test_rayleigh_plesset), so the error to ~1e-11
+    assert val["collapse_time_relative_error"] == pytest.approx(err, abs=2e-11)
     assert abs(err) < TC_TOL  # measured +0.83%
     assert 0 < val["radius_rms_error"] < RMS_TOL  # measured 0.013
     assert "relative error" in proc.stderr

@@ -25,7 +25,7 @@ hand side is regular there (it is singular only at ``R -> 0``), so the event
 time is accurate to ~1e-11 relative. :func:`rayleigh_collapse_time`, which every
 run needs (for its time limit), integrates the same equation with classical
 Runge-Kutta steps instead, so that a run does not import scipy (~0.3 s); the two
-agree to ~1e-12 (tests/test_rayleigh_plesset.py).
+agree to ~5e-12 (tests/test_rayleigh_plesset.py).
 
 All quantities are SI: m, s, Pa, kg/m^3.
 """
