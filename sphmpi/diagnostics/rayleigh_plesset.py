@@ -181,7 +181,7 @@ def _collapse_tau(eps: float, stop_fraction: float) -> float:
 
     Steps are h = 2e-3 while x changes slowly and shrink with the time scale x/|x'|
     of the final collapse (h <= 5e-3 x/|x'|); the step that crosses x = stop_fraction
-    is cut by secant iterations on its own length."""
+    is cut to the crossing by regula falsi (Illinois) on its own length."""
     x, v, tau = 1.0, 0.0, 0.0
     tau_max = _tau_max(eps, stop_fraction)
     while tau < tau_max:
