@@ -165,13 +165,12 @@ class Simulation:
                                  cfg.parallel.axis, self.geo.max_support + self.geo.skin,
                                  cfg.parallel.rebalance_threshold, cfg.mirror_planes)
         self.b = tait_b(cfg.sph.rho0, cfg.sph.c0)
-        self.grad_scale = self.geo.grad_scale
         #: delta h c0 [m^2/s] of the density diffusion (numerics.rates; 0: off)
         self._delta_hc = cfg.sph.delta * self.geo.h * cfg.sph.c0
         #: the pair classes' constants with two resolution levels (else None)
         self._class_constants = (
             pair_class_constants(self.geo.kernel_code, self.geo.h, self.geo.support,
-                                 cfg.sph.alpha, cfg.sph.viscosity_eps, self.grad_scale,
+                                 cfg.sph.alpha, cfg.sph.viscosity_eps, self.geo.grad_scale,
                                  self._delta_hc)
             if self.geo.refined else None)
         self.grids: ProbeGrids = make_probe_grids(self.geo, cfg.mirror_planes)
@@ -298,7 +297,7 @@ class Simulation:
         compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
                       self.nlist.pair_start, self.nlist.pair_j, ps.n_total, geo.kernel_code,
                       geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
-                      self.grad_scale, self._delta_hc,
+                      geo.grad_scale, self._delta_hc,
                       ps.kind if self.wall is not None else None,  # adami: free-slip
                       continuity, momentum, ps.level if geo.refined else None,
                       self._class_constants)

@@ -68,7 +68,6 @@ def lattice_gradient_factor(kernel: str, h_over_dl: float) -> float:
 PAIR_CLASS_SCALE = (1.0, 1.5, 2.0)
 
 
-
 def support_radius(kernel: str, h: float) -> float:
     """Support radius kappa*h [m] of ``kernel`` for smoothing length ``h`` [m]."""
     return SUPPORT_FACTOR[kernel] * h
