@@ -142,7 +142,8 @@ class RunState:
 #: "MPI task timing breakdown"): integrate (kick, drift, mirror reflection), neighbour
 #: (displacement check and, when due, migration, re-balancing, sort, halo and list
 #: build), ghosts (the per-step halo refresh), rates (EOS, wall, pair forces), boundary
-#: (far-field ring), time_step (CFL step), probe (wall probe, every step), diagnostics
+#: (far-field ring velocities), time_step (CFL step and the ring's position, one
+#: reduction), probe (wall probe, every step), diagnostics
 #: (the recorded series), output (snapshots, checkpoints). A rank that waits for a
 #: slower one does so in the first collective after the imbalance: compare min and max.
 PHASES = ("integrate", "neighbour", "ghosts", "rates", "boundary", "time_step", "probe",
@@ -222,9 +223,8 @@ class Simulation:
         self.n_liquid = ps.count(LIQUID)
         self.domain.scatter_initial(ps)
         self.nlist: NeighbourList = self._rebuild()
-        self._locate_ring()
         self._evaluate_rates()
-        self.state.dt = self._next_dt()
+        self.state.dt = self._reduce_step_end()
 
     # -- checkpoints ------------------------------------------------------------
     def checkpoint(self) -> Checkpoint | None:
@@ -315,13 +315,26 @@ class Simulation:
         """drho alone at the midpoint (symplectic integrator); ax, ay keep a^n."""
         self._pair_pass(continuity=True, momentum=False)
 
-    def _next_dt(self) -> float:
-        t = self.cfg.time
-        if t.dt != "cfl":
+    def _reduce_step_end(self) -> float:
+        """The next time step [s], and with the pressure boundary the far-field ring's
+        inner radius [m] (``self.ring_inner_radius``, which moves inward with the
+        collapse; the band of liquid that sets the ring's speed lies just inside it:
+        a band fixed at R_S empties once the liquid has moved one support).
+
+        One Allreduce (MAX) serves both, the ring's minimum as the maximum of minus
+        its radius: every collective is a point where a rank waits for the slowest
+        (call after the velocity kick: the CFL limits are those of the liquid, which
+        the far-field update does not touch)."""
+        t, ps = self.cfg.time, self.ps
+        adaptive, ring = t.dt == "cfl", self.cfg.scene.boundary == "pressure"
+        vmax, amax = (cfl_limits(ps.vx, ps.vy, ps.cs, ps.ax, ps.ay, ps.kind, ps.n_local)
+                      if adaptive else (0.0, 0.0))
+        if adaptive or ring:
+            r = ring_inner_radius(ps.x, ps.y, ps.kind, ps.n_local) if ring else math.inf
+            vmax, amax, minus_r = self.domain.max(np.array([vmax, amax, -r]))
+            self.ring_inner_radius = -minus_r
+        if not adaptive:
             return float(t.dt)
-        ps = self.ps
-        vmax, amax = cfl_limits(ps.vx, ps.vy, ps.cs, ps.ax, ps.ay, ps.kind, ps.n_local)
-        vmax, amax = self.domain.max(np.array([vmax, amax]))
         return cfl_time_step(t.cfl, self.geo.h, vmax, amax, self.cfg.sph.alpha)
 
     def _rebuild(self) -> NeighbourList:
@@ -335,14 +348,6 @@ class Simulation:
         sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)
         return build_neighbour_list(ps, geo.support, geo.skin, sort=False, refined=geo.refined)
-
-    def _locate_ring(self) -> None:
-        """Inner radius [m] of the far-field ring, which moves inward with the
-        collapse; the band of liquid that sets the ring's speed lies just inside
-        it (a band fixed at R_S empties once the liquid has moved one support)."""
-        ps = self.ps
-        self.ring_inner_radius = self.domain.min(
-            ring_inner_radius(ps.x, ps.y, ps.kind, ps.n_local))
 
     def _worst_liquid(self, score: np.ndarray) -> tuple[float, float, float, int]:
         """(score, x [m], y [m], pid) of the owned liquid particle with the largest
@@ -408,8 +413,7 @@ class Simulation:
         if self.cfg.scene.boundary != "pressure":
             return
         ps, geo = self.ps, self.geo
-        self._locate_ring()
-        r_out = min(self.ring_inner_radius, geo.liquid_radius)
+        r_out = min(self.ring_inner_radius, geo.liquid_radius)  # from _reduce_step_end
         num, den = sink_fit_sums(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local,
                                  r_out - geo.max_support, r_out, geo.image_y, geo.has_wall)
         num, den = self.domain.sum(np.array([num, den]))
@@ -461,15 +465,16 @@ class Simulation:
             final_kick(ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind, ps.n_local, dt,
                        dynamic_wall)
         t2 = clock()
+        next_dt = self._reduce_step_end()
+        t3 = clock()
         self._update_farfield()
         st.step += 1
         st.time += dt
-        t3 = clock()
-        st.dt = self._next_dt()
+        st.dt = next_dt
         ph["rates"] += t1 - t0
         ph["integrate"] += t2 - t1
-        ph["boundary"] += t3 - t2
-        ph["time_step"] += clock() - t3
+        ph["time_step"] += t3 - t2
+        ph["boundary"] += clock() - t3
 
     # -- diagnostics ------------------------------------------------------------
     def diagnostics(self) -> dict[str, float]:
