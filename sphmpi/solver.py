@@ -53,7 +53,8 @@ from sphmpi.io.timeseries import config_to_toml
 from sphmpi.log import ensure_mpi, process_age
 from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_drift,
                                         final_kick, kick_drift, kick_half_drift,
-                                        reflect_at_plane, velocity_kick)
+                                        liquid_out_of_bounds, reflect_at_plane,
+                                        velocity_kick)
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, list_is_stale,
                                         sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
@@ -376,26 +377,28 @@ class Simulation:
         the wall (checked at each rebuild, which a blow-up triggers at once)."""
         ps, geo = self.ps, self.geo
         nl = ps.n_local
+        r_max, y_min = geo.liquid_radius + geo.shell, geo.wall_y - geo.shell
+        flags = np.array(liquid_out_of_bounds(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.kind, nl,
+                                              r_max, y_min), float)
+        if self.domain.size > 1:
+            flags = self.domain.max(flags)
+        if not flags.any():
+            return
+        # rare: the scores that locate the worst particle (collective, every rank)
         x, y = ps.x[:nl], ps.y[:nl]
-        liquid = ps.kind[:nl] == LIQUID
         finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(ps.vx[:nl]) \
             & np.isfinite(ps.vy[:nl]) & np.isfinite(ps.rho[:nl])
         with np.errstate(invalid="ignore"):
-            outside = np.sqrt(x * x + y * y) - (geo.liquid_radius + geo.shell)
-            below = (geo.wall_y - geo.shell) - y  # > 0: through the wall
-        flags = np.array([np.any(liquid & ~finite), np.any(liquid & finite & (below >= 0)),
-                          np.any(liquid & finite & (outside >= 0))], float)
-        if self.domain.size > 1:
-            flags = self.domain.max(flags)
+            outside = np.sqrt(x * x + y * y) - r_max
+            below = y_min - y  # >= 0: through the wall
         if flags[0]:
             raise self._unstable("non_finite", "non-finite liquid particle values",
                                  (~finite).astype(float))
         if flags[1]:
             raise self._unstable("through_wall", "liquid went through the wall",
                                  np.where(finite, below, -np.inf))
-        if flags[2]:
-            raise self._unstable("left_domain", "liquid left the liquid domain (outside "
-                                 "the far-field shell)", np.where(finite, outside, -np.inf))
+        raise self._unstable("left_domain", "liquid left the liquid domain (outside "
+                             "the far-field shell)", np.where(finite, outside, -np.inf))
 
     def _maybe_rebuild(self) -> None:
         """Refresh the ghosts, then rebuild if the list may miss a pair (on any rank)."""

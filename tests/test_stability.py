@@ -149,6 +149,12 @@ def test_position_check_names_the_particle_through_the_wall(tmp_path):
     with pytest.raises(UnstableRun) as exc:
         sim._check_positions()
     assert exc.value.reason == "non_finite"
+    ps.x[i], ps.y[i] = 1.01 * (sim.geo.liquid_radius + sim.geo.shell), 0.0
+    with pytest.raises(UnstableRun) as exc:
+        sim._check_positions()
+    assert exc.value.reason == "left_domain" and exc.value.x == ps.x[i]
+    ps.x[i] = 0.5 * sim.geo.liquid_radius
+    sim._check_positions()  # back inside: no flag
 
 
 @pytest.mark.slow

@@ -189,6 +189,26 @@ def cfl_limits(vx, vy, cs, ax, ay, kind, n):
     return vmax, math.sqrt(amax)
 
 
+@njit(cache=True)
+def liquid_out_of_bounds(x, y, vx, vy, rho, kind, n, r_max, y_min):
+    """(any liquid particle 0..n-1 with a non-finite x, y, vx, vy or rho; any finite
+    one with y <= y_min [m] (through the wall); any finite one with r >= r_max [m]
+    (outside the far-field shell))."""
+    non_finite = below = outside = False
+    for i in range(n):
+        if kind[i] != LIQUID:
+            continue
+        if not (math.isfinite(x[i]) and math.isfinite(y[i]) and math.isfinite(vx[i])
+                and math.isfinite(vy[i]) and math.isfinite(rho[i])):
+            non_finite = True
+            continue
+        if y_min - y[i] >= 0.0:
+            below = True
+        if math.sqrt(x[i] * x[i] + y[i] * y[i]) - r_max >= 0.0:
+            outside = True
+    return non_finite, below, outside
+
+
 def cfl_time_step(cfl: float, h: float, signal_speed: float, max_accel: float,
                   alpha: float = 0.0) -> float:
     """Adaptive time step [s] from the three criteria above (h [m], signal speed
