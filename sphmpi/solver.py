@@ -52,9 +52,9 @@ from sphmpi.io.provenance import git_commit
 from sphmpi.io.timeseries import config_to_toml
 from sphmpi.log import ensure_mpi, process_age
 from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_drift,
-                                        final_kick, kick_drift, kick_half_drift,
-                                        liquid_out_of_bounds, reflect_at_plane,
-                                        velocity_kick)
+                                        final_kick, half_drift_positions, kick_drift,
+                                        kick_half_drift, liquid_out_of_bounds,
+                                        reflect_at_plane, velocity_kick)
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, list_is_stale,
                                         sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
@@ -190,6 +190,8 @@ class Simulation:
         #: their times [s] and this rank's (phi, wsum, pw) rows, shape (>= k, 3, n_points)
         self._probe_times: list[float] = []
         self._probe_buffer = np.zeros((cfg.output.every, 3, len(g.probe_x)))
+        #: scratch [m] for the end-of-step positions (_end_of_step_positions)
+        self._end_x, self._end_y = np.empty(0), np.empty(0)
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init)
@@ -400,17 +402,49 @@ class Simulation:
         raise self._unstable("left_domain", "liquid left the liquid domain (outside "
                              "the far-field shell)", np.where(finite, outside, -np.inf))
 
-    def _maybe_rebuild(self) -> None:
-        """Refresh the ghosts, then rebuild if the list may miss a pair (on any rank)."""
-        ps, ph, clock = self.ps, self.phase_seconds, wallclock.perf_counter
-        t0 = clock()
-        self.domain.exchange_ghosts(ps)
+    def _refresh_ghosts(self) -> None:
+        t0 = wallclock.perf_counter()
+        self.domain.exchange_ghosts(self.ps)
+        self.phase_seconds["ghosts"] += wallclock.perf_counter() - t0
+
+    def _maybe_rebuild(self, lookahead_dt: float | None = None) -> bool:
+        """Refresh the ghosts, then rebuild if the list may miss a pair (on any rank).
+
+        With ``lookahead_dt`` (the symplectic half step: its dt [s]) the same reduction
+        also judges the list at the positions the step will end at, which are known
+        then (``half_drift_positions``, bit for bit). Returns True if the list holds
+        there too, so that the end of the step needs no check: one collective per
+        step fewer wherever no rebuild is due."""
+        self._refresh_ghosts()
+        ps, clock, skin = self.ps, wallclock.perf_counter, self.geo.skin
         t1 = clock()
-        ph["ghosts"] += t1 - t0
-        if self.domain.max(float(list_is_stale(ps, self.nlist, self.geo.skin))):
+        stale = list_is_stale(ps, self.nlist, skin)
+        stale_at_end = True
+        if lookahead_dt is not None and not stale:
+            stale_at_end = list_is_stale(ps, self.nlist, skin,
+                                         *self._end_of_step_positions(lookahead_dt))
+        stale, stale_at_end = self.domain.max(np.array([stale, stale_at_end], float))
+        if stale:
             self.nlist = self._rebuild()
             self.state.n_rebuilds += 1
-        ph["neighbour"] += clock() - t1
+        self.phase_seconds["neighbour"] += clock() - t1
+        return not (stale or stale_at_end)
+
+    def _end_of_step_positions(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Where the held particles (owned and ghosts) will be at the end of the
+        symplectic step of size dt [s], called at its half step: views of scratch
+        arrays (n_total,) [m], reused from step to step."""
+        ps, dom = self.ps, self.domain
+        n = ps.n_total
+        if len(self._end_x) < n:
+            self._end_x, self._end_y = np.empty(n + n // 4), np.empty(n + n // 4)
+        x, y = self._end_x[:n], self._end_y[:n]
+        first = dom.first_mirror
+        planes = self.cfg.mirror_planes
+        half_drift_positions(ps.x, ps.y, ps.vxe, ps.vye, n, dt, n if first is None else first,
+                             "x" in planes, "y" in planes, x, y)
+        dom.mirror_positions(ps, x, y)
+        return x, y
 
     def _update_farfield(self) -> None:
         if self.cfg.scene.boundary != "pressure":
@@ -439,13 +473,14 @@ class Simulation:
         dt = st.dt
         dynamic_wall = self.cfg.sph.wall == "dynamic"
         symplectic = self.cfg.time.integrator == "symplectic"
+        list_holds_at_end = False
         t0 = clock()
         if symplectic:
             kick_half_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.kind, ps.vxe,
                             ps.vye, ps.rhoe, ps.n_local, dt)
             self._reflect()
             ph["integrate"] += clock() - t0
-            self._maybe_rebuild()
+            list_holds_at_end = self._maybe_rebuild(lookahead_dt=dt)
             t0 = clock()
             self._evaluate_continuity()
             t1 = clock()
@@ -458,7 +493,10 @@ class Simulation:
                        ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall)
         self._reflect()
         ph["integrate"] += clock() - t0
-        self._maybe_rebuild()
+        if list_holds_at_end:
+            self._refresh_ghosts()
+        else:
+            self._maybe_rebuild()
         t0 = clock()
         self._evaluate_rates()
         t1 = clock()

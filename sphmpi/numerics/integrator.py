@@ -138,6 +138,25 @@ def density_half_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n,
 
 
 @njit(cache=True)
+def half_drift_positions(x, y, vxe, vye, n, dt, n_reflect, plane_x, plane_y, xp, yp):
+    """xp, yp = x + dt/2 vxe, y + dt/2 vye for held particles 0..n-1: where
+    density_half_drift and the mirror reflection will put them, computed at the half
+    step of the symplectic integrator (vxe = v^{n+1/2} then, 0 on the wall), with the
+    same arithmetic, so bit for bit. Particles 0..n_reflect-1 (owned and neighbour
+    ghosts, not mirror images) that end at x < 0 (``plane_x``) or y < 0 (``plane_y``)
+    are reflected there, as reflect_at_plane does to the owned ones."""
+    hdt = 0.5 * dt
+    for i in range(n):
+        xp[i] = x[i] + hdt * vxe[i]
+        yp[i] = y[i] + hdt * vye[i]
+        if i < n_reflect:
+            if plane_x and xp[i] < 0.0:
+                xp[i] = -xp[i]
+            if plane_y and yp[i] < 0.0:
+                yp[i] = -yp[i]
+
+
+@njit(cache=True)
 def velocity_kick(vx, vy, ax, ay, kind, n, dt):
     """Symplectic step, last part: v^{n+1} = v^{n+1/2} + dt/2 a^{n+1} (liquid)."""
     hdt = 0.5 * dt

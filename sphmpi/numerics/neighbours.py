@@ -600,18 +600,23 @@ def _relative_motion_exceeds(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
     return False
 
 
-def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float) -> bool:
+def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float,
+                  x: np.ndarray | None = None, y: np.ndarray | None = None) -> bool:
     """True if the Verlet list may miss a pair within the support, judged from the
     particles this rank holds (owned and ghosts, whose positions must be current:
-    call after the ghost refresh). ``skin`` [m]. Every rank must take the same
-    decision: combine the results with a maximum over ranks. See the module
-    docstring for the test and why it is exact."""
+    call after the ghost refresh). ``skin`` [m]; ``x``, ``y`` [m] (n_total,): judge
+    these positions of the held particles instead of ps.x, ps.y (the solver's
+    look-ahead to the end of a step). Every rank must take the same decision:
+    combine the results with a maximum over ranks. See the module docstring for the
+    test and why it is exact."""
     n = ps.n_total
-    d2 = max_displacement2(ps.x, ps.y, ps.xb, ps.yb, n)
+    x = ps.x if x is None else x
+    y = ps.y if y is None else y
+    d2 = max_displacement2(x, y, ps.xb, ps.yb, n)
     if 4.0 * d2 <= skin * skin:
         return False  # the usual test passes: nothing can have come in
     if d2 > skin * skin:
         return True  # far pairs, and the cell grid must still locate every particle
-    return bool(_relative_motion_exceeds(ps.x, ps.y, ps.xb, ps.yb, n, nlist.motion_cell,
+    return bool(_relative_motion_exceeds(x, y, ps.xb, ps.yb, n, nlist.motion_cell,
                                          nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
                                          skin))

@@ -356,6 +356,18 @@ class SlabDomain:
             refresh_mirrors(src, start, flip_x, *arrays)
         self.comm_seconds += MPI.Wtime() - t0
 
+    @property
+    def first_mirror(self) -> int | None:
+        """Index of the first mirror ghost (None: no symmetry plane)."""
+        return self._mirror_lists[0][1] if self._mirror_lists else None
+
+    def mirror_positions(self, ps: ParticleSet, x: np.ndarray, y: np.ndarray) -> None:
+        """Set the mirror ghosts' entries of ``x``, ``y`` (n_total,) [m] to the images
+        of their sources' entries, as exchange_ghosts does to ps.x, ps.y (the
+        velocities and densities it also writes are the ghosts' current ones)."""
+        for src, start, flip_x in self._mirror_lists:
+            refresh_mirrors(src, start, flip_x, x, y, ps.vxe, ps.vye, ps.rhoe)
+
     def exchange_scalar(self, ps: ParticleSet, name: str) -> None:
         """Copy the scalar field ``name`` (e.g. "rho" for diagnostics) onto the ghosts."""
         t0 = MPI.Wtime()
