@@ -190,6 +190,9 @@ class Simulation:
         #: their times [s] and this rank's (phi, wsum, pw) rows, shape (>= k, 3, n_points)
         self._probe_times: list[float] = []
         self._probe_buffer = np.zeros((cfg.output.every, 3, len(g.probe_x)))
+        #: inner radius [m] of the far-field ring (pressure boundary), set with the
+        #: next step at the end of each step (_reduce_step_end)
+        self.ring_inner_radius = math.inf
         #: scratch [m] for the end-of-step positions (_end_of_step_positions)
         self._end_x, self._end_y = np.empty(0), np.empty(0)
         self.wall: AdamiWall | None = (
@@ -403,6 +406,7 @@ class Simulation:
                              "the far-field shell)", np.where(finite, outside, -np.inf))
 
     def _refresh_ghosts(self) -> None:
+        """The per-step ghost refresh (SlabDomain.exchange_ghosts), timed as "ghosts"."""
         t0 = wallclock.perf_counter()
         self.domain.exchange_ghosts(self.ps)
         self.phase_seconds["ghosts"] += wallclock.perf_counter() - t0
