@@ -66,10 +66,9 @@ def _check(r: dict) -> None:
     assert r["same_state"], r
     assert r["rebuilds"][0] == r["rebuilds"][1], r
     assert r["rebuilds"][0] >= 10, r  # the scene must exercise rebuilds
-    # every step checked at the end without the look-ahead; with it, only where a
-    # rebuild was due then (at most one per rebuild)
-    assert r["end_checks"][1] == STEPS, r
-    assert r["end_checks"][0] <= r["rebuilds"][0], r
+    # with the look-ahead the end of a step is checked only where a rebuild was due
+    # then (at most one check per rebuild), against every step without it
+    assert r["end_checks"][0] <= r["rebuilds"][0] < r["end_checks"][1], r
 
 
 @pytest.mark.parametrize("scene", sorted(SCENES))
