@@ -57,7 +57,8 @@ from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_
                                         reflect_at_plane, velocity_kick)
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, list_is_stale,
                                         sort_owned_by_cell)
-from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
+from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
+                                   update_eos)
 from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, SlabDomain, balanced_cuts,
                                    particle_work)
@@ -186,6 +187,10 @@ class Simulation:
         #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
         #: they stray up to the skin out of it (numerics.neighbours.list_is_stale)
         self._reach = self.geo.max_support + self.geo.skin
+        #: the pair loop's treatment of the listed pairs in the skin, one tuner per kind
+        #: of pass, keyed (continuity, momentum): timed choices, the same results
+        self._skin_tuners = {(c, m): SkinPairTuner() for c in (False, True)
+                             for m in (False, True)}
         #: wall probe samples not yet summed over ranks (track_peak, _flush_probe):
         #: their times [s] and this rank's (phi, wsum, pw) rows, shape (>= k, 3, n_points)
         self._probe_times: list[float] = []
@@ -300,13 +305,17 @@ class Simulation:
         and rhoe: drho if ``continuity``, ax, ay if ``momentum`` (the other is left
         as it was)."""
         ps, geo, sph = self.ps, self.geo, self.cfg.sph
+        tuner = self._skin_tuners[(continuity, momentum)]
+        skip_skin = tuner.choose()
+        t0 = wallclock.perf_counter()
         compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
                       self.nlist.pair_start, self.nlist.pair_j, ps.n_total, geo.kernel_code,
                       geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
                       geo.grad_scale, self._delta_hc,
                       ps.kind if self.wall is not None else None,  # adami: free-slip
                       continuity, momentum, ps.level if geo.refined else None,
-                      self._class_constants)
+                      self._class_constants, skip_skin)
+        tuner.record((wallclock.perf_counter() - t0) / max(self.nlist.n_pairs, 1))
 
     def _evaluate_rates(self) -> None:
         """EOS (and the Adami wall), then the momentum equation, and with the predictor

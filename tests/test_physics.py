@@ -20,10 +20,11 @@ from scipy.integrate import quad
 from conftest import make_particles
 from sphmpi.config import load_config
 from sphmpi.numerics.neighbours import build_neighbour_list
-from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.numerics.rates import SkinPairTuner, compute_rates, update_eos
 from sphmpi.physics.eos import (tait_b, tait_density, tait_pressure, tait_sound_speed)
 from sphmpi.physics.kernels import lattice_gradient_factor
 from sphmpi.physics.kernels import (KERNEL_CODES, SUPPORT_FACTOR, kernel_dwdr_over_r,
+                                    kernel_dwdr_over_r_pre, kernel_gradient_constants,
                                     kernel_value_constants, kernel_w, kernel_w_pre,
                                     support_radius)
 from sphmpi.physics.viscosity import monaghan_pi
@@ -99,6 +100,21 @@ def test_kernel_value_with_hoisted_constants_is_kernel_w(name: str) -> None:
     # round-off near the edge of the support is relative to W(0), not to W there
     np.testing.assert_allclose(pre, ref, rtol=1e-13, atol=1e-14 * ref.max())
     assert np.count_nonzero(ref) > 400 and np.all(pre[ref == 0.0] == 0.0)
+
+
+@pytest.mark.parametrize("name", KERNELS)
+def test_kernel_gradient_with_hoisted_constants_is_kernel_dwdr_over_r(name: str) -> None:
+    """kernel_dwdr_over_r_pre (the pair loop's: hoisted constants, no branch on q) is
+    kernel_dwdr_over_r up to round-off inside the support, and exactly 0 beyond it."""
+    h = 1.3e-5
+    code = KERNEL_CODES[name]
+    inv_h, cf = kernel_gradient_constants(code, h)
+    r = np.linspace(1e-3, 1.5, 811) * SUPPORT_FACTOR[name] * h
+    pre = np.array([kernel_dwdr_over_r_pre(code, ri, inv_h, cf) for ri in r])
+    ref = np.array([kernel_dwdr_over_r(code, ri, h) for ri in r])
+    np.testing.assert_allclose(pre, ref, rtol=1e-12, atol=1e-13 * np.abs(ref).max())
+    beyond = r >= SUPPORT_FACTOR[name] * h * (1 + 1e-12)
+    assert beyond.sum() > 200 and np.all(pre[beyond] == 0.0)
 
 
 @pytest.mark.parametrize("name", KERNELS)
@@ -399,6 +415,73 @@ def test_rates_match_brute_force(name: str) -> None:
     np.testing.assert_allclose(ps.ax, ax, rtol=0, atol=1e-10 * scale_a)
     np.testing.assert_allclose(ps.ay, ay, rtol=0, atol=1e-10 * scale_a)
     np.testing.assert_allclose(ps.drho, drho, rtol=0, atol=1e-10 * np.max(np.abs(drho)))
+
+
+@pytest.mark.parametrize("name", KERNELS)
+def test_skin_pairs_skipped_or_zeroed_give_the_same_rates_bit_for_bit(name: str) -> None:
+    """compute_rates(skip_skin=False) evaluates the listed pairs beyond the support
+    with f = 0 instead of skipping them (no branch): the same rates to the last bit,
+    on a disordered cloud whose list has pairs in the skin."""
+    ps, dl = _random_cloud(5, n_side=14)
+    nl, h, support = _rates(ps, name, dl)
+    skipped = (ps.ax.copy(), ps.ay.copy(), ps.drho.copy())
+    i = np.repeat(np.arange(ps.n_total), np.diff(nl.pair_start))
+    j = nl.pair_j.astype(np.int64)
+    in_skin = np.hypot(ps.x[i] - ps.x[j], ps.y[i] - ps.y[j]) >= support
+    assert in_skin.sum() > 50
+    compute_rates(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.pob2, ps.cs, ps.m, nl.pair_start,
+                  nl.pair_j, ps.n_total, KERNEL_CODES[name], h, support, 1.0, 0.01,
+                  ps.ax, ps.ay, ps.drho, skip_skin=False)
+    for a, b in zip(skipped, (ps.ax, ps.ay, ps.drho)):
+        assert np.array_equal(a, b)
+
+
+def test_skin_pair_tuner_keeps_the_faster_choice() -> None:
+    """SkinPairTuner tries the other choice every ``every``-th call and keeps it only
+    if it is faster than the median of the recent calls by more than the margin."""
+    def drive(tuner: SkinPairTuner, cost: dict[bool, float], calls: int) -> list[bool]:
+        chosen = []
+        for _ in range(calls):
+            skip = tuner.choose()
+            chosen.append(skip)
+            tuner.record(cost[skip])
+        return chosen
+
+    slower_alternative = SkinPairTuner(skip=True, every=5, window=4)
+    chosen = drive(slower_alternative, {True: 1.0, False: 1.2}, 40)
+    assert slower_alternative.skip and chosen.count(False) == 8  # tried, not kept
+    faster_alternative = SkinPairTuner(skip=True, every=5, window=4)
+    chosen = drive(faster_alternative, {True: 1.0, False: 0.8}, 40)
+    assert not faster_alternative.skip and chosen[:4] == [True] * 4 and chosen[4] is False
+    assert chosen[5:].count(True) <= 7  # from then on only the trials skip
+    within_margin = SkinPairTuner(skip=True, every=5, window=4, margin=0.05)
+    drive(within_margin, {True: 1.0, False: 0.97}, 40)
+    assert within_margin.skip
+
+
+def test_timed_skin_choice_changes_no_digit(tmp_path) -> None:
+    """A run whose pair passes switch skip_skin at every other call (two resolution
+    levels, a wall, mirror ghosts) ends with the same state, bit for bit, as one
+    that never switches."""
+    from sphmpi.config import load_config
+    from sphmpi.solver import Simulation
+
+    cfg = load_config(overrides=["scene.resolution=12", "scene.standoff=1.2",
+                                 "scene.liquid_radius=5.0", f"output.dir={tmp_path}"])
+    runs = []
+    for every in (2, 10**9):
+        sim = Simulation(cfg)
+        assert sim.geo.refined
+        sim._skin_tuners = {k: SkinPairTuner(every=every, window=2, margin=-1e9)
+                            for k in sim._skin_tuners}  # margin < 0: every trial switches
+        for _ in range(300):
+            sim.advance()
+        runs.append(sim)
+    switching, fixed = runs
+    assert switching.state.n_rebuilds == fixed.state.n_rebuilds >= 5
+    n = fixed.ps.n_local
+    for f in ("x", "y", "vx", "vy", "rho", "ax", "ay", "drho"):
+        assert np.array_equal(getattr(switching.ps, f)[:n], getattr(fixed.ps, f)[:n]), f
 
 
 @pytest.mark.parametrize("name", KERNELS)

@@ -78,6 +78,49 @@ def pair_class_constants(kernel_code: int, h: float, support: float, alpha: floa
     return out
 
 
+class SkinPairTuner:
+    """Chooses compute_rates's ``skip_skin`` on each rank by timing both, which is
+    safe because both give the same rates bit for bit.
+
+    Which is faster depends on how predictable the branch is: skipping the listed
+    pairs beyond the support pays on a lattice and where they are many (Lucy at the
+    paper's 1.3 dL: half the list; 1.54x faster), evaluating them with f = 0 pays
+    in the disordered liquid of a collapse (Wendland C2 at 2.6 dL, default scene:
+    1.15-1.17x faster late in the collapse, while on the lattice skipping is 1.15x
+    faster); benchmarks/NOTES.md, item 17. So every ``every``-th call is made the
+    other way, and its time per listed pair is compared with the median of the
+    last calls: if it is faster by more than ``margin``, it becomes the choice. A
+    trial slowed by the machine only keeps the current choice until the next one.
+    """
+
+    def __init__(self, skip: bool = True, every: int = 25, window: int = 12,
+                 margin: float = 0.03) -> None:
+        self.skip = skip
+        self.every = every
+        self.margin = margin
+        self._recent: list[float] = []
+        self._window = window
+        self._calls = 0
+        self._trial = False
+
+    def choose(self) -> bool:
+        """``skip_skin`` for the next call (then :meth:`record` its time)."""
+        self._trial = (self._calls % self.every == self.every - 1
+                       and len(self._recent) >= self._window // 2)
+        return (not self.skip) if self._trial else self.skip
+
+    def record(self, seconds_per_pair: float) -> None:
+        """The time of the call just made [s per listed pair]."""
+        self._calls += 1
+        if self._trial:
+            recent = sorted(self._recent)
+            if seconds_per_pair < (1.0 - self.margin) * recent[len(recent) // 2]:
+                self.skip = not self.skip
+                self._recent = []
+            return
+        self._recent = (self._recent + [seconds_per_pair])[-self._window:]
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   rho: np.ndarray, pob2: np.ndarray, cs: np.ndarray, m: np.ndarray,
@@ -87,7 +130,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   grad_scale: float = 1.0, delta_hc: float = 0.0,
                   free_slip_kind: np.ndarray | None = None, continuity: bool = True,
                   momentum: bool = True, level: np.ndarray | None = None,
-                  class_constants: np.ndarray | None = None) -> None:
+                  class_constants: np.ndarray | None = None,
+                  skip_skin: bool = True) -> None:
     """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
 
     For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
@@ -95,7 +139,7 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
         drho_i += m_j (v_ij . x_ij) F        drho_j += m_i (v_ij . x_ij) F
         a_i    -= m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) F x_ij     a_j += m_i (...) F x_ij
 
-    Pairs in the list farther apart than ``support`` (inside the skin) are skipped.
+    Pairs in the list farther apart than ``support`` (inside the skin) add nothing.
     ``grad_scale`` multiplies every kernel gradient (the lattice correction of
     ``physics.kernels.lattice_gradient_factor``; 1 = none): one constant for all
     pairs, so the pair terms stay antisymmetric and conservation is unchanged.
@@ -130,9 +174,13 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     unsigned (no negative-index wrap-around code; pair_j is unsigned too),
     error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one
     division per pair (in Pi_ij), and fastmath={"contract"} only (fused
-    multiply-add: round-off changes, no reassociation, no vectorisation); the
-    skip of skin pairs stays a branch (branch-free evaluation of all listed pairs
-    measured slower). The loop is bound by instruction throughput (~55 per pair).
+    multiply-add: round-off changes, no reassociation, no vectorisation). Listed
+    pairs beyond the support (in the skin) get f = 0 by a select; ``skip_skin``
+    also skips them with a branch, which pays where the branch is predictable (a
+    lattice) and mispredicts in the disordered liquid of a collapse: the same
+    results either way, bit for bit, so the solver picks it by timing
+    (:class:`SkinPairTuner`). The loop is bound by instruction throughput (~55
+    per pair).
     """
     for i in range(n_total):
         if momentum:
@@ -183,9 +231,12 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                 else:  # a fine-coarse pair (class 1): only near the interface
                     s2p, inv_hp, cfp = s2_t[1], inv_h_t[1], cf_t[1]
                     alpha_hp, eps_h2p, delta_hcp = alpha_h_t[1], eps_h2_t[1], delta_hc_t[1]
-            if r2 >= s2p:
+            # a listed pair beyond the support (in the skin) adds nothing: skipped, or
+            # with f = 0 exactly (a select, no branch; see the docstring)
+            if skip_skin and r2 >= s2p:
                 continue
             f = kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_hp, cfp)
+            f = f if r2 < s2p else 0.0
             vdotr = (vxi - vx[j]) * dx + (vyi - vy[j]) * dy
             mj = m[j]
             if continuity:

@@ -152,24 +152,24 @@ def kernel_dwdr_over_r_pre(code: int, r: float, inv_h: float, cf: float) -> floa
     cubic       cf (-3 + 9/4 q),  q < 1;   -3/4 cf (2-q)^2 / q,  1 <= q < 2
     Wendland C2 cf (1-q/2)^3,                        q < 2
     and 0 beyond the support. Equal to ``kernel_dwdr_over_r`` up to round-off.
+
+    No branch on q: the factor (1-q), (2-q), (1-q/2) is clamped at 0, which gives
+    the same value inside the support and 0 beyond it, and the cubic spline's two
+    pieces are both evaluated and one selected. The pair loop then needs no branch
+    on the distance either (``numerics.rates.compute_rates``): in the disordered
+    liquid of a collapse such branches mispredict often.
     """
     q = r * inv_h
     if code == LUCY:
-        if q >= 1.0:
-            return 0.0
-        s = 1.0 - q
+        s = max(1.0 - q, 0.0)
         return cf * s * s
     elif code == CUBIC_SPLINE:
-        if q < 1.0:
-            return cf * (-3.0 + 2.25 * q)
-        if q < 2.0:
-            s = 2.0 - q
-            return -0.75 * cf * s * s / q
-        return 0.0
+        s = max(2.0 - q, 0.0)
+        inner = cf * (-3.0 + 2.25 * q)
+        outer = -0.75 * cf * s * s / q
+        return inner if q < 1.0 else outer
     else:
-        if q >= 2.0:
-            return 0.0
-        s = 1.0 - 0.5 * q
+        s = max(1.0 - 0.5 * q, 0.0)
         return cf * s * s * s
 
 
