@@ -18,7 +18,7 @@ paper's method as LAMMPS runs it: ``pair_style sph/taitwater`` (Lucy kernel,
 cutoff h = 1.3 dL, Tait EOS with B = c0^2 rho0 / 7, Monaghan viscosity
 alpha = 1), ``fix sph`` on the liquid only (wall and shell particles never
 move and keep their density: the paper's fixed shell and fixed-density wall),
-dt = 1e-10 s, Verlet skin 0.3 dL. sphmpi runs the same with ``--preset paper``.
+dt = 1e-10 s, sphmpi's Verlet skin (sph.skin). sphmpi runs the same with ``--preset paper``.
 Note that LAMMPS's pair style also integrates an internal-energy equation
 that sphmpi does not need.
 
@@ -331,6 +331,7 @@ def _load() -> str:
 def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | None,
                  tts: tuple | None, started: str, load_start: str) -> str:
     from sphmpi import __version__
+    from sphmpi.config import SphConfig
 
     lines = [
         "# sphmpi against LAMMPS SPH, side by side", "",
@@ -341,8 +342,8 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
         "wall_seconds), process = the whole command.", "",
         "Scene: gamma = 1.2, P_inf = 5 MPa, liquid radius 4 R0, full domain, the same "
         "particles in both codes. Paper settings in both: Lucy kernel with cutoff 1.3 dL, Tait, "
-        "Monaghan alpha = 1, dt = 1e-10 s, fixed shell and fixed-density wall, skin 0.3 dL "
-        f"({args.steps} steps from the initial lattice).", "",
+        "Monaghan alpha = 1, dt = 1e-10 s, fixed shell and fixed-density wall, skin "
+        f"{SphConfig.skin:g} dL ({args.steps} steps from the initial lattice).", "",
         "## Throughput, paper settings", "",
         "| R0/dL | particles | half-list pairs/particle (LAMMPS; sphmpi) | ranks | steps "
         "| sphmpi loop s | LAMMPS loop s | sphmpi particle-steps/s | LAMMPS particle-steps/s "

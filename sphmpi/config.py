@@ -84,7 +84,7 @@ class SphConfig:
     viscosity_eps: float = 0.01
     c0: float = 1484.0
     rho0: float = 1000.0
-    skin: float = 0.3
+    skin: float = 0.4
     wall: str = "dynamic"
     gradient_correction: str = "lattice"
     delta: float = 0.0

@@ -76,7 +76,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from sphmpi.config import (PRESETS, SECTIONS, Config, ConfigError, ParallelConfig,
-                           SphConfig, build_config)
+                           build_config)
 from sphmpi.io import config_to_toml
 
 __all__ = ["AXES", "DEFAULT_VARIANT", "NO_WALL", "Campaign", "CampaignError", "Case",
@@ -107,9 +107,11 @@ LEGACY_VALUES: dict[tuple[str, str], Any] = {("time", "integrator"): "predictor"
 #: terms are summed: a case's identity takes them at these (their default) values, so
 #: tuning them for speed keeps every case, and every cube, valid. Sessions 4-5 measured
 #: Verlet skins of 0.3 / 0.5 / 0.7 dL to give the same t_c, peak pressure and jet speed
-#: to every printed digit (benchmarks/NOTES.md, items 12 and 13).
+#: to every printed digit (benchmarks/NOTES.md, items 12 and 13; session 9 0.4 and 0.5
+#: too). The skin's canonical value stays 0.3 dL, the default of the runs before the
+#: default became 0.4 (item 17), so that their cases keep their ids.
 ORDER_ONLY_KEYS: dict[tuple[str, str], Any] = {
-    ("sph", "skin"): SphConfig.skin,
+    ("sph", "skin"): 0.3,
     ("parallel", "axis"): ParallelConfig.axis,
     ("parallel", "rebalance_threshold"): ParallelConfig.rebalance_threshold,
 }
