@@ -86,8 +86,9 @@ class SkinPairTuner:
     pairs beyond the support pays on a lattice and where they are many (Lucy at the
     paper's 1.3 dL: half the list; 1.54x faster), evaluating them with f = 0 pays
     in the disordered liquid of a collapse (Wendland C2 at 2.6 dL, default scene:
-    1.15-1.17x faster late in the collapse, while on the lattice skipping is 1.15x
-    faster); benchmarks/NOTES.md, item 17. So every ``every``-th call is made the
+    the symplectic step's two passes 1.26-1.49x faster late in the collapse, while
+    on the lattice skipping is 1.15x faster); benchmarks/NOTES.md, item 17. So
+    every ``every``-th call is made the
     other way, and its time per listed pair is compared with the median of the
     last calls: if it is faster by more than ``margin``, it becomes the choice. A
     trial slowed by the machine only keeps the current choice until the next one.
