@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 #: the wall scene (half domain: x-mirrors) and the free collapse (quarter: x and y
-#: mirrors), two levels, small: both rebuild every few steps once the collapse is on
+#: mirrors), small (one level: at R0/dL 12 a ring of 1 R0 is too thin for the coarse
+#: level): both rebuild every few steps once the collapse is on
 SCENES = {
     "wall": ["scene.resolution=12", "scene.standoff=1.2", "scene.liquid_radius=3.0"],
     "free": ["scene.resolution=12", "scene.standoff=none", "scene.liquid_radius=3.0"],

@@ -14,6 +14,7 @@ computed as a by-product and ignored by the integrator.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from numba import njit
@@ -99,15 +100,15 @@ class SkinPairTuner:
         self.skip = skip
         self.every = every
         self.margin = margin
-        self._recent: list[float] = []
-        self._window = window
+        #: seconds per listed pair of the last calls made the chosen way
+        self._recent: deque[float] = deque(maxlen=window)
         self._calls = 0
         self._trial = False
 
     def choose(self) -> bool:
         """``skip_skin`` for the next call (then :meth:`record` its time)."""
         self._trial = (self._calls % self.every == self.every - 1
-                       and len(self._recent) >= self._window // 2)
+                       and 2 * len(self._recent) >= self._recent.maxlen)
         return (not self.skip) if self._trial else self.skip
 
     def record(self, seconds_per_pair: float) -> None:
@@ -117,9 +118,9 @@ class SkinPairTuner:
             recent = sorted(self._recent)
             if seconds_per_pair < (1.0 - self.margin) * recent[len(recent) // 2]:
                 self.skip = not self.skip
-                self._recent = []
+                self._recent.clear()
             return
-        self._recent = (self._recent + [seconds_per_pair])[-self._window:]
+        self._recent.append(seconds_per_pair)
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
