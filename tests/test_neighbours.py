@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from conftest import make_particles
-from sphmpi.numerics.neighbours import build_neighbour_list, list_is_stale, max_displacement2
+from sphmpi.numerics.neighbours import (build_neighbour_list, list_is_stale, make_grid,
+                                        max_displacement2, sort_owned_by_cell)
 from sphmpi.scene.particles import FARFIELD, LIQUID, STATE_FIELDS, WALL, WORK_FIELDS
 
 SUPPORT = 2.6e-5  # m (Wendland C2 at h = 1.3 dL, dL = 10 um)
@@ -169,6 +170,31 @@ def test_sort_false_keeps_order() -> None:
     build_neighbour_list(ps, SUPPORT, SKIN, sort=False)
     np.testing.assert_array_equal(ps.x, x)
     np.testing.assert_array_equal(ps.pid, np.arange(300))
+
+
+@pytest.mark.parametrize("dl", [2.5e-6, 1e-5, 7.5e-7])
+def test_a_sort_on_the_owned_particles_holds_once_ghosts_move_the_corner(dl: float) -> None:
+    """A lattice whose particles lie on cell boundaries (side 3 dL: support 2.6 dL plus
+    skin 0.4 dL), sorted on the owned particles alone, is still in cell order on the
+    grid of owned + mirror ghosts (x < 0), with every owned particle in the same cell:
+    the solver sorts before it adds the halo and then relies on the fast sorted build."""
+    i, j = np.meshgrid(np.arange(0, 60), np.arange(-50, 40), indexing="ij")
+    x, y = i.ravel() * dl, j.ravel() * dl
+    n = len(x)
+    ps = make_particles(np.concatenate([x, -x - dl]), np.concatenate([y, y]), n_local=n)
+    side = 2.6 * dl + 0.4 * dl
+    owned = make_particles(x, y, n_local=n)
+    sort_owned_by_cell(owned, side)
+    ps.x[:n], ps.y[:n] = owned.x, owned.y
+    g_owned, cells_owned = make_grid(owned, side)
+    g_all, cells_all = make_grid(ps, side)
+    assert g_all.x0 < g_owned.x0  # the ghosts moved the corner
+    col_o, row_o = cells_owned % g_owned.ncx, cells_owned // g_owned.ncx
+    shift = round((g_owned.x0 - g_all.x0) / side), round((g_owned.y0 - g_all.y0) / side)
+    col_a, row_a = cells_all[:n] % g_all.ncx, cells_all[:n] // g_all.ncx
+    np.testing.assert_array_equal(col_a, col_o + shift[0])
+    np.testing.assert_array_equal(row_a, row_o + shift[1])
+    assert np.all(np.diff(cells_all[:n]) >= 0)
 
 
 def test_skin_covers_moves_up_to_half_the_skin() -> None:

@@ -24,8 +24,11 @@ order as a nine-cell search in cell order (so rates sum in the same order).
 ``sort=False`` keeps the storage order; if the owned particles are already in
 cell order (the solver sorts them itself before adding the halo) the same fast
 build is used, otherwise a general nine-cell search. The grid corner is a
-multiple of the cell size, so a sort on the owned particles alone stays a sort
-on the grid of owned + ghosts. Measured (benchmarks/NOTES.md): about 3x faster
+whole number of cells and a particle's column is floor(x / size) minus it, so
+a sort on the owned particles alone stays a sort on the grid of owned + ghosts
+(measured: with int((x - x0) / size) instead, a lattice particle on a cell
+boundary could round to the other side once the mirror ghosts moved the corner,
+and one-rank runs fell back to the general search, 8x slower). Measured (benchmarks/NOTES.md): about 3x faster
 than the two-pass (count, then fill) nine-cell build it replaced.
 
 Index arrays: pair_start is int64 (n_total + 1,), pair_j uint32 (n_pairs,)
@@ -100,10 +103,19 @@ class CellGrid:
 @njit(cache=True)
 def cell_of(x: np.ndarray, y: np.ndarray, n: int, x0: float, y0: float, size: float,
             ncx: int, ncy: int, out: np.ndarray) -> None:
-    """Row-major cell number of particles 0..n-1 (clamped into the grid)."""
+    """Row-major cell number of particles 0..n-1 (clamped into the grid).
+
+    The grid corner (x0, y0) is a whole number of cells (make_grid), and the column
+    is floor(x / size) minus that number: the rounding then does not depend on the
+    corner, so grids with different corners (owned particles only, owned + ghosts)
+    put a particle on a cell boundary on the same side (int((x - x0) / size) did not:
+    lattice particles lie on the boundaries when the side is a whole number of dL).
+    """
+    ix0 = round(x0 / size)
+    iy0 = round(y0 / size)
     for i in range(n):
-        cx = min(max(int((x[i] - x0) / size), 0), ncx - 1)
-        cy = min(max(int((y[i] - y0) / size), 0), ncy - 1)
+        cx = min(max(math.floor(x[i] / size) - ix0, 0), ncx - 1)
+        cy = min(max(math.floor(y[i] / size) - iy0, 0), ncy - 1)
         out[i] = cy * ncx + cx
 
 
@@ -391,17 +403,18 @@ class NeighbourList:
 def make_grid(ps: ParticleSet, size: float, margin: int = 1) -> tuple[CellGrid, np.ndarray]:
     """Cell grid over all particles of ``ps`` and the cell of each particle.
 
-    ``margin`` empty cells on every side (up to round-off on the lower side).
-    The corner (x0, y0) is a multiple of ``size``, so grids built on different
-    particle sets (owned only, owned + ghosts) have the same cell boundaries and
-    the same row-major order of cells: owned particles sorted on one are sorted
-    on the other (up to round-off at cell boundaries).
+    ``margin`` empty cells on every side. The corner (x0, y0) is a whole number
+    of cells and ``cell_of`` rounds independently of it, so grids built on
+    different particle sets (owned only, owned + ghosts) have the same cell
+    boundaries, the same row-major order of cells and the same cell for every
+    particle: owned particles sorted on one are sorted on the other.
     """
     n = ps.n_total
-    x0 = (math.floor(float(ps.x[:n].min()) / size) - margin) * size
-    y0 = (math.floor(float(ps.y[:n].min()) / size) - margin) * size
-    ncx = int((float(ps.x[:n].max()) - x0) / size) + 1 + margin
-    ncy = int((float(ps.y[:n].max()) - y0) / size) + 1 + margin
+    ix0 = math.floor(float(ps.x[:n].min()) / size) - margin
+    iy0 = math.floor(float(ps.y[:n].min()) / size) - margin
+    x0, y0 = ix0 * size, iy0 * size
+    ncx = math.floor(float(ps.x[:n].max()) / size) - ix0 + 1 + margin
+    ncy = math.floor(float(ps.y[:n].max()) / size) - iy0 + 1 + margin
     cells = np.empty(n, dtype=np.int64)
     cell_of(ps.x, ps.y, n, x0, y0, size, ncx, ncy, cells)
     return CellGrid(x0, y0, size, ncx, ncy, np.empty(0, np.int64), np.empty(0, np.int64)), cells
