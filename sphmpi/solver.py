@@ -342,7 +342,8 @@ class Simulation:
         the far-field update does not touch)."""
         t, ps = self.cfg.time, self.ps
         adaptive, ring = t.dt == "cfl", self.cfg.scene.boundary == "pressure"
-        vmax, amax = (cfl_limits(ps.vx, ps.vy, ps.cs, ps.ax, ps.ay, ps.kind, ps.n_local)
+        vmax, amax = (cfl_limits(ps.vx, ps.vy, ps.cs, ps.ax, ps.ay, ps.kind, ps.n_local,
+                                 ps.level if self.geo.refined else None)
                       if adaptive else (0.0, 0.0))
         if adaptive or ring:
             r = ring_inner_radius(ps.x, ps.y, ps.kind, ps.n_local) if ring else math.inf

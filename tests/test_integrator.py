@@ -78,6 +78,31 @@ def test_viscous_limit_caps_the_step_only_beyond_cfl_1_over_alpha():
     assert cfl_time_step(2.0, h, c, 1e20, alpha=0.0) == pytest.approx(2.0 * (h / 1e20) ** 0.5)
 
 
+def test_each_particle_limits_the_step_with_its_own_smoothing_length():
+    """cfl_limits divides a coarse particle's c + |v| and |a| by 1.5 (h_i = 1.5 h, its
+    smallest pair smoothing length): its step limit is 1.5x that of a fine particle in
+    the same state, sqrt(1.5)x for the force criterion sqrt(h_i / |a_i|); boundary
+    particles do not count; one level (level None) is the plain maximum."""
+    from sphmpi.numerics.integrator import cfl_limits, cfl_time_step
+    from sphmpi.scene.particles import FARFIELD, LIQUID
+    h, cfl = 3.25e-6, 0.5
+    speed = np.array([1500.0, 1400.0, 9e3])  # c + |v| with |v| = 0: c
+    zeros, accel = np.zeros(3), np.array([1e9, 2e9, 1e12])
+    kind = np.array([LIQUID, LIQUID, FARFIELD], dtype=np.int8)
+    one = cfl_limits(zeros, zeros, speed, accel, zeros, kind, 3)
+    assert one == (1500.0, 2e9)
+    fine_coarse = cfl_limits(zeros, zeros, speed, accel, zeros, kind, 3,
+                             np.array([0, 1, 0], dtype=np.int8))
+    assert fine_coarse == pytest.approx((1500.0, 2e9 / 1.5))
+    coarse = cfl_limits(zeros, zeros, speed, zeros, zeros, kind, 3,
+                        np.array([1, 1, 0], dtype=np.int8))
+    assert cfl_time_step(cfl, h, *coarse) == pytest.approx(1.5 * cfl * h / 1500.0)
+    only_force = cfl_limits(zeros, zeros, np.zeros(3), accel, zeros, kind, 3,
+                            np.array([1, 1, 1], dtype=np.int8))
+    assert cfl_time_step(cfl, h, *only_force) == pytest.approx(
+        cfl * (1.5 * h / 2e9) ** 0.5)
+
+
 def test_alpha_1_runs_through_at_cfl_1_5(tmp_path):
     """Without the viscous limit the symplectic run with alpha = 1 at CFL 1.5 blew up
     (kinetic energy, stability map of session 4); with it the step stays at h / c."""

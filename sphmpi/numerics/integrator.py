@@ -41,10 +41,12 @@ approaches and lets go as it leaves; otherwise they keep the density of
 P_inf (the paper's shell). Far-field ring particles drift with their
 prescribed velocity and keep their density (see ``scene.boundary``).
 
-Adaptive step (``time.dt = "cfl"``), over liquid particles:
+Adaptive step (``time.dt = "cfl"``), over liquid particles i with smoothing
+length h_i (h, or 1.5 h for a coarse particle of two resolution levels: see
+``cfl_limits``):
 
-    dt = min( cfl * min( h / max_i(c_i + |v_i|),  sqrt(h / max_i |a_i|) ),
-              h / (alpha max_i(c_i + |v_i|)) )
+    dt = min_i min( cfl * min( h_i / (c_i + |v_i|),  sqrt(h_i / |a_i|) ),
+                    h_i / (alpha (c_i + |v_i|)) )
 
 the acoustic (CFL) and force criteria of Monaghan (1992), and the explicit
 diffusion limit of Monaghan's artificial viscosity, dt < 0.125 h^2 / nu with
@@ -60,6 +62,7 @@ import math
 
 from numba import njit
 
+from sphmpi.physics.kernels import PAIR_CLASS_SCALE
 from sphmpi.scene.particles import FARFIELD, LIQUID, WALL
 
 
@@ -193,16 +196,31 @@ def final_kick(vx, vy, rho, ax, ay, drho, kind, n, dt, dynamic_wall):
 
 
 @njit(cache=True)
-def cfl_limits(vx, vy, cs, ax, ay, kind, n):
-    """max(c + |v|) [m/s] and max |a| [m/s^2] over liquid particles 0..n-1."""
+def cfl_limits(vx, vy, cs, ax, ay, kind, n, level=None):
+    """max(c + |v|) [m/s] and max |a| [m/s^2] over liquid particles 0..n-1, each
+    divided by the particle's smoothing length in units of the fine one's, h_i / h.
+
+    With one level (``level`` None) h_i = h. With two, a coarse particle (level 1)
+    counts with h_i = 1.5 h, the smallest smoothing length of its pairs (a
+    fine-coarse pair's, physics.kernels.PAIR_CLASS_SCALE): the criteria are per
+    particle, dt <= cfl h_i / (c_i + |v_i|) and cfl sqrt(h_i / |a_i|) (Monaghan 1992),
+    and a coarse particle's sound crosses its own support in twice a fine one's time.
+    So cfl_time_step(cfl, h, ...) of these limits is the smallest of the particles'
+    steps. (Judged with h for all, one coarse liquid particle squeezed in the corner
+    of the wall and the far-field ring, at 1.06 rho0 from t ~ 1 us, set the step of
+    the whole default collapse: benchmarks/NOTES.md item 18.)"""
     vmax = 0.0
     amax = 0.0
+    coarse_inv = 1.0 / PAIR_CLASS_SCALE[1]
     for i in range(n):
         if kind[i] == LIQUID:
-            s = cs[i] + math.sqrt(vx[i] * vx[i] + vy[i] * vy[i])
+            inv = 1.0
+            if level is not None and level[i] > 0:
+                inv = coarse_inv
+            s = inv * (cs[i] + math.sqrt(vx[i] * vx[i] + vy[i] * vy[i]))
             if s > vmax:
                 vmax = s
-            a = ax[i] * ax[i] + ay[i] * ay[i]
+            a = inv * inv * (ax[i] * ax[i] + ay[i] * ay[i])
             if a > amax:
                 amax = a
     return vmax, math.sqrt(amax)
