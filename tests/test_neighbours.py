@@ -264,6 +264,56 @@ def test_stale_test_never_misses_a_pair() -> None:
     assert stale_by_relative_test >= 20, stale_by_relative_test
 
 
+def test_stale_test_remembers_its_last_full_check_and_decides_the_same() -> None:
+    """Along a gradual motion (a translation and a local sink growing step by step, as
+    in test_stale_test_never_misses_a_pair), list_is_stale with its memory of the
+    last full relative-motion test (skipped while every particle moved less than the
+    slack allows) decides at every step as the full test does, and runs that test on
+    only some of the steps; the list goes stale by the relative test alone."""
+    import dataclasses
+
+    from sphmpi.numerics import neighbours
+
+    ps = _cloud(21, 700, 90, kinds=(LIQUID, WALL, FARFIELD))
+    nl = build_neighbour_list(ps, SUPPORT, SKIN)
+    x_b, y_b = ps.x.copy(), ps.y.copy()
+    sx, sy = x_b[7] - x_b, y_b[7] - y_b  # towards particle 7
+    dist = np.hypot(sx, sy) + 1e-30
+    pull = 0.6 * SKIN * np.tanh(dist / (0.1 * SUPPORT)) * np.exp(-(dist / SUPPORT)**2)
+    calls = {"full": 0}
+    full = neighbours._relative_motion_extent
+
+    def counting(*args):
+        calls["full"] += 1
+        return full(*args)
+
+    decisions, full_tests, beyond_usual = [], 0, 0
+    try:
+        for k in range(1, 1200):
+            f = k / 400.0
+            ps.x[:] = x_b + f * (0.15 * SKIN + pull * sx / dist)
+            ps.y[:] = y_b + f * (0.1 * SKIN + pull * sy / dist)
+            reference = list_is_stale(ps, dataclasses.replace(nl, checked_xy=None,
+                                                              checked_extent=np.inf), SKIN)
+            neighbours._relative_motion_extent = counting
+            calls["full"] = 0
+            decision = list_is_stale(ps, nl, SKIN)
+            neighbours._relative_motion_extent = full
+            assert decision == reference, f"step {k}"
+            decisions.append(decision)
+            full_tests += calls["full"]
+            beyond_usual += 4.0 * max_displacement2(ps.x, ps.y, ps.xb, ps.yb,
+                                                    ps.n_total) > SKIN**2
+            if decision:
+                break
+    finally:
+        neighbours._relative_motion_extent = full
+    assert decisions[-1], "the motion never made the list stale: a longer motion"
+    assert max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) <= SKIN**2  # relative
+    assert beyond_usual >= 20, beyond_usual  # the relative test was needed that often
+    assert full_tests < beyond_usual / 2, (full_tests, beyond_usual)
+
+
 def test_stale_test_on_translation_and_approach() -> None:
     """A rigid translation by 0.9 skin leaves the list valid (the usual test would
     rebuild); two particles moving 0.51 skin each towards each other make it stale."""

@@ -394,6 +394,11 @@ class NeighbourList:
     motion_ncy: int
     #: scratch (4, motion_ncx * motion_ncy) for the cells' displacement boxes [m]
     motion_box: np.ndarray
+    #: positions [m] (2, n_total) of the held particles at the last full relative-motion
+    #: test, and that test's largest box difference [m] (inf: none since the build);
+    #: see list_is_stale
+    checked_xy: np.ndarray | None = None
+    checked_extent: float = math.inf
 
     @property
     def n_pairs(self) -> int:
@@ -569,10 +574,11 @@ def max_displacement2(x: np.ndarray, y: np.ndarray, xb: np.ndarray, yb: np.ndarr
 
 
 @njit(cache=True, error_model="numpy")
-def _relative_motion_exceeds(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
-    """True if two held particles in the same or adjacent motion cells may have
-    displacements that differ by more than ``skin`` [m] (from each cell's box of
-    displacement components, kept in ``box``, shape (4, ncx * ncy): no allocation)."""
+def _relative_motion_extent(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
+    """The largest bound [m] on how much the displacements of two held particles in
+    the same or adjacent motion cells differ, from each cell's box of displacement
+    components (kept in ``box``, shape (4, ncx * ncy): no allocation); it stops at the
+    first bound above ``skin`` [m] and returns that one."""
     lo_x = box[0]
     hi_x = box[1]
     lo_y = box[2]
@@ -590,6 +596,7 @@ def _relative_motion_exceeds(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
         lo_y[c] = min(lo_y[c], dy)
         hi_y[c] = max(hi_y[c], dy)
     s2 = skin * skin
+    worst = 0.0
     for cy in range(ncy):
         for cx in range(ncx):
             a = cy * ncx + cx
@@ -608,9 +615,11 @@ def _relative_motion_exceeds(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
                     continue
                 ex = max(hi_x[a] - lo_x[b], hi_x[b] - lo_x[a])
                 ey = max(hi_y[a] - lo_y[b], hi_y[b] - lo_y[a])
-                if ex * ex + ey * ey > s2:
-                    return True
-    return False
+                e2 = ex * ex + ey * ey
+                if e2 > s2:
+                    return math.sqrt(e2)
+                worst = max(worst, e2)
+    return math.sqrt(worst)
 
 
 def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float,
@@ -630,6 +639,23 @@ def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float,
         return False  # the usual test passes: nothing can have come in
     if d2 > skin * skin:
         return True  # far pairs, and the cell grid must still locate every particle
-    return bool(_relative_motion_exceeds(x, y, ps.xb, ps.yb, n, nlist.motion_cell,
-                                         nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
-                                         skin))
+    # Since the last full test every particle moved at most sqrt(moved2), so each box
+    # of displacement components grew by at most that on each side and each bound by
+    # at most 2 sqrt(2) of it: while that stays within the skin the test would pass
+    # again (the same decision as running it, at a quarter of its cost).
+    checked = nlist.checked_xy
+    if checked is not None:
+        moved2 = max_displacement2(x, y, checked[0], checked[1], n)
+        if nlist.checked_extent + 2.0 * math.sqrt(2.0 * moved2) <= skin:
+            return False
+    extent = _relative_motion_extent(x, y, ps.xb, ps.yb, n, nlist.motion_cell,
+                                     nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
+                                     skin)
+    if extent > skin:
+        return True
+    if checked is None:
+        checked = nlist.checked_xy = np.empty((2, len(nlist.motion_cell)))
+    checked[0, :n] = x[:n]
+    checked[1, :n] = y[:n]
+    nlist.checked_extent = extent
+    return False
