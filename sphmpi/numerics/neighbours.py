@@ -26,10 +26,11 @@ cell order (the solver sorts them itself before adding the halo) the same fast
 build is used, otherwise a general nine-cell search. The grid corner is a
 whole number of cells and a particle's column is floor(x / size) minus it, so
 a sort on the owned particles alone stays a sort on the grid of owned + ghosts
-(measured: with int((x - x0) / size) instead, a lattice particle on a cell
-boundary could round to the other side once the mirror ghosts moved the corner,
-and one-rank runs fell back to the general search, 8x slower). Measured (benchmarks/NOTES.md): about 3x faster
-than the two-pass (count, then fill) nine-cell build it replaced.
+(with int((x - x0) / size) instead, a lattice particle on a cell boundary
+could round to the other side once the mirror ghosts moved the corner, and
+one-rank runs fell back to the general search, 8x slower: benchmarks/NOTES.md,
+item 18). Measured (benchmarks/NOTES.md): about 3x faster than the two-pass
+(count, then fill) nine-cell build it replaced.
 
 Index arrays: pair_start is int64 (n_total + 1,), pair_j uint32 (n_pairs,)
 (unsigned: the pair loop then needs no negative-index wrap-around code, and
@@ -56,7 +57,12 @@ still holds, in the 3 x 3 cells around any point, every particle within the
 support of it (``diagnostics.probes.interpolate_at_points`` relies on that;
 a first version bounded only 2 max |d| by r_l + skin and broke it). On the
 default collapse it rebuilds 35% less often than the usual test, with the same
-interacting pairs (benchmarks/NOTES.md, item 13).
+interacting pairs (benchmarks/NOTES.md, item 13). After a full test that passed
+with largest box difference E, a particle that moves by at most D widens every
+box by at most D on each side, so every difference by at most 2 sqrt(2) D: while
+E + 2 sqrt(2) D <= skin (D measured from the positions of that test) the full test
+is skipped, with the same decision (item 18: 1/4 of its cost where it runs every
+step, as at the paper's settings).
 """
 
 from __future__ import annotations
@@ -542,7 +548,8 @@ def _d2(x, y, xb, yb, i):
 @njit(cache=True, error_model="numpy")
 def max_displacement2(x: np.ndarray, y: np.ndarray, xb: np.ndarray, yb: np.ndarray,
                       n: int) -> float:
-    """Largest squared displacement [m^2] since the last build, particles 0..n-1:
+    """Largest squared displacement [m^2] from (xb, yb) (the build's positions, or
+    those of the last full relative-motion test), particles 0..n-1:
 
         max_i (x_i - xb_i)^2 + (y_i - yb_i)^2
 
@@ -639,10 +646,8 @@ def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float,
         return False  # the usual test passes: nothing can have come in
     if d2 > skin * skin:
         return True  # far pairs, and the cell grid must still locate every particle
-    # Since the last full test every particle moved at most sqrt(moved2), so each box
-    # of displacement components grew by at most that on each side and each bound by
-    # at most 2 sqrt(2) of it: while that stays within the skin the test would pass
-    # again (the same decision as running it, at a quarter of its cost).
+    # since the last full test every particle moved at most sqrt(moved2): while the
+    # bound of the module docstring holds, that test would pass again
     checked = nlist.checked_xy
     if checked is not None:
         moved2 = max_displacement2(x, y, checked[0], checked[1], n)
