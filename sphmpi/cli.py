@@ -15,6 +15,7 @@ with a checkpoint written, 1 anything else (e.g. no collapse).
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 import signal
@@ -284,5 +285,25 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
 
 
+def entry() -> None:
+    """The ``sphmpi`` command (console script, ``python -m sphmpi.cli``): :func:`main`.
+
+    After ``run`` and ``validate``, whose outputs are all written and closed by then
+    (atomic renames, summary.json last), the process ends without the interpreter's
+    teardown of its modules (numba, llvmlite, numpy), which takes ~0.16 s per
+    process, as long as a short campaign case computes (benchmarks/NOTES.md 18):
+    the logs are flushed, MPI finalised, then ``os._exit``. Other commands exit as
+    usual."""
+    code = main()
+    if sys.argv[1:2] not in (["run"], ["validate"]):
+        sys.exit(code)
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if MPI.Is_initialized() and not MPI.Is_finalized():
+        MPI.Finalize()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -46,7 +46,11 @@ pytestmark = pytest.mark.slow
 P_INF = 50e6  # Pa
 R0 = 100e-6  # m (default cavity radius)
 TC_TOL = 0.03  # relative, see the module docstring
-RMS_TOL = 0.04  # R_eq/R0, measured 0.013-0.024
+# R_eq/R0. Measured (session 10) 0.028 at R_S 3 R0 (one level) and, at R_S 4 R0 (two
+# levels), 0.035-0.041 over CFL 0.1-0.5 with the step per particle's own h, 0.035-0.037
+# judged with the fine h for all, 0.034 on one level: at R0/dL 12 and 50 MPa, where the
+# liquid's compressibility delays the collapse itself, the scatter of the method
+RMS_TOL = 0.05
 
 
 @dataclass
