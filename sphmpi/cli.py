@@ -291,9 +291,8 @@ def entry() -> None:
     After ``run`` and ``validate``, whose outputs are all written and closed by then
     (atomic renames, summary.json last), the process ends without the interpreter's
     teardown of its modules (numba, llvmlite, numpy), which takes ~0.16 s per
-    process, as long as a short campaign case computes (benchmarks/NOTES.md 18):
-    the logs are flushed, MPI finalised, then ``os._exit``. Other commands exit as
-    usual."""
+    process, a sixth of a small campaign case (benchmarks/NOTES.md 18): the logs
+    are flushed, MPI finalised, then ``os._exit``. Other commands exit as usual."""
     code = main()
     if sys.argv[1:2] not in (["run"], ["validate"]):
         sys.exit(code)
