@@ -61,8 +61,8 @@ interacting pairs (benchmarks/NOTES.md, item 13). After a full test that passed
 with largest box difference E, a particle that moves by at most D widens every
 box by at most D on each side, so every difference by at most 2 sqrt(2) D: while
 E + 2 sqrt(2) D <= skin (D measured from the positions of that test) the full test
-is skipped, with the same decision (item 18: 1/4 of its cost where it runs every
-step, as at the paper's settings).
+is skipped, with the same decision (item 18: 78 instead of 186-216 us on 52 k
+particles where it runs every step, as at the paper's settings).
 """
 
 from __future__ import annotations
