@@ -86,6 +86,12 @@ class SphConfig:
     rho0: float = 1000.0
     skin: float = 0.4
     wall: str = "dynamic"
+    #: sph.wall = "dynamic": may the wall's density fall below rho0, i.e. the wall pull
+    #: on the liquid? false holds it at >= rho0, as DualSPHysics's dynamic boundary
+    #: does; not the default: at gamma 1.2, 50 MPa it moved the peak wall pressure away
+    #: from the Adami wall's (1073 against 708 MPa at R0/dL 40; 746 with tension) and
+    #: to 2761 MPa at R0/dL 80 (780 with tension): benchmarks/NOTES.md item 19
+    wall_tension: bool = True
     gradient_correction: str = "lattice"
     delta: float = 0.0
     # instability detector (sphmpi.solver.UnstableRun): bounds on the liquid density
@@ -244,6 +250,10 @@ OPTIONS: dict[str, dict[str, Option]] = {
                        "the continuity equation; fixed_density: the paper's; adami: pressure "
                        "extrapolated from the liquid, free-slip, Adami et al. 2012)",
                        lambda v: v in WALLS),
+        "wall_tension": Option(
+            "", "must be true or false (true, the default: the dynamic wall's density may "
+            "fall below rho0, so the wall can pull on the liquid; false: it is held at >= "
+            "rho0, so the wall pushes but never pulls)", lambda v: isinstance(v, bool)),
         "min_density": Option(
             "rho0", "must be in (0, 1) (a liquid density below this stops the run as "
             "unstable)", lambda v: _pos(v) and v < 1, "it is a fraction of rho0, e.g. 0.5"),

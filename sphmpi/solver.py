@@ -485,7 +485,10 @@ class Simulation:
         """One time step of size state.dt (numerics.integrator: time.integrator)."""
         ps, st, ph, clock = self.ps, self.state, self.phase_seconds, wallclock.perf_counter
         dt = st.dt
-        dynamic_wall = self.cfg.sph.wall == "dynamic"
+        sph = self.cfg.sph
+        dynamic_wall = sph.wall == "dynamic"
+        # the dynamic wall's density floor [kg/m^3]: none with sph.wall_tension (default)
+        wall_rho_min = -math.inf if sph.wall_tension else sph.rho0
         symplectic = self.cfg.time.integrator == "symplectic"
         list_holds_at_end = False
         t0 = clock()
@@ -499,12 +502,13 @@ class Simulation:
             self._evaluate_continuity()
             t1 = clock()
             density_half_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho,
-                               ps.kind, ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall)
+                               ps.kind, ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall,
+                               wall_rho_min)
             ph["rates"] += t1 - t0
             t0 = t1
         else:
             kick_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind,
-                       ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall)
+                       ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall, wall_rho_min)
         self._reflect()
         ph["integrate"] += clock() - t0
         if list_holds_at_end:
@@ -518,7 +522,7 @@ class Simulation:
             velocity_kick(ps.vx, ps.vy, ps.ax, ps.ay, ps.kind, ps.n_local, dt)
         else:
             final_kick(ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind, ps.n_local, dt,
-                       dynamic_wall)
+                       dynamic_wall, wall_rho_min)
         t2 = clock()
         next_dt = self._reduce_step_end()
         t3 = clock()

@@ -264,6 +264,8 @@ def _expected_id(layers: dict) -> str:
         cfg[section].pop(key)
     if cfg["scene"]["fine_radius"] == "none":  # a key added later, absent at its legacy value
         cfg["scene"].pop("fine_radius")
+    if cfg["sph"]["wall_tension"] is True:  # the same (the wall of the runs before the key)
+        cfg["sph"].pop("wall_tension")
     cfg["sph"]["skin"] = 0.3  # an order-only key, at its canonical value (the old default)
     text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:10]

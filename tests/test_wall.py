@@ -57,12 +57,13 @@ def block(nx: int = 16, ny: int = 10, frame: int = 4, dl: float = 1e-5,
 
 
 def block_simulation(monkeypatch, wall: str, vx: float = 0.0, vy: float = 0.0,
-                     rho_wall: float | None = None) -> Simulation:
+                     rho_wall: float | None = None, sets: tuple[str, ...] = ()) -> Simulation:
     """A Simulation (half domain, mirror at x = 0) of ``block()``: liquid and frame at
     P moving with (vx, vy) [m/s], the wall at rest with density ``rho_wall``
-    (default that of P). The scene's own particles are replaced through
-    build_particles, so the solver's real step runs on the block."""
-    cfg = load_config(overrides=[*BLOCK_SETS, f"sph.wall={wall}"])
+    (default that of P); ``sets``: more section.key=value settings. The scene's own
+    particles are replaced through build_particles, so the solver's real step runs on
+    the block."""
+    cfg = load_config(overrides=[*BLOCK_SETS, f"sph.wall={wall}", *sets])
     geo = scene_geometry(cfg)
     x, y, kind = block(dl=geo.dl, wall_y=geo.wall_y)
     rho_p = float(tait_density(P, RHO0, C0))
@@ -181,6 +182,38 @@ def test_liquid_at_rest_stays_at_rest_whatever_the_wall_held(monkeypatch, wall):
         assert vmax < 1e-6 * V_HAMMER
     else:
         assert vmax > 0.1 * V_HAMMER
+
+
+@pytest.mark.parametrize("integrator", ["symplectic", "predictor"])
+def test_dynamic_wall_pushes_but_never_pulls_unless_wall_tension(monkeypatch, integrator):
+    """Liquid leaving a dynamic wall (vy = +V_HAMMER, the wall at the liquid's density):
+    the continuity equation lowers the wall's density. By default (sph.wall_tension =
+    false) it stops at rho0 (p = 0) exactly, and the wall slows the liquid less; with
+    wall_tension = true it falls below rho0 (measured 997.0-997.4 kg/m^3 after 50 steps)
+    and, in tension, pulls the liquid back (mean liquid vy 0.34-0.35 against 0.39-0.41
+    V_HAMMER). Both integrators' wall updates are covered."""
+    lowest, mean_vy = {}, {}
+    for tension in (False, True):
+        sim = block_simulation(monkeypatch, "dynamic", vy=V_HAMMER,
+                               sets=(f"sph.wall_tension={str(tension).lower()}",
+                                     f"time.integrator={integrator}"))
+        ps = sim.ps
+        low = math.inf
+        for _ in range(50):
+            sim.advance()
+            n = ps.n_local
+            low = min(low, float(ps.rho[:n][ps.kind[:n] == WALL].min()))
+        n = ps.n_local
+        lowest[tension] = low
+        mean_vy[tension] = float(ps.vy[:n][ps.kind[:n] == LIQUID].mean())
+    assert lowest[False] == RHO0
+    assert lowest[True] < RHO0 - 1.0
+    assert mean_vy[False] > mean_vy[True] + 0.02 * V_HAMMER
+
+
+def test_wall_tension_must_be_a_boolean():
+    with pytest.raises(ConfigError, match="sph.wall_tension .*true or false"):
+        load_config(overrides=["sph.wall_tension=1"])
 
 
 # ============================================================================ free slip

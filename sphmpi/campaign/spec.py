@@ -98,9 +98,11 @@ IGNORED_KEYS: frozenset[tuple[str, str]] = frozenset({("output", "dir"),
 #: before the key existed: at that value a key is left out of a case's identity, so those
 #: cases keep their ids and stay valid (time.integrator = "predictor" is the integrator
 #: every run used before the symplectic one; scene.fine_radius = "none" is the uniform
-#: resolution of every run before the key)
+#: resolution of every run before the key; sph.wall_tension = true is the dynamic wall of
+#: every run before the key, whose density was not held at >= rho0)
 LEGACY_VALUES: dict[tuple[str, str], Any] = {("time", "integrator"): "predictor",
-                                             ("scene", "fine_radius"): "none"}
+                                             ("scene", "fine_radius"): "none",
+                                             ("sph", "wall_tension"): True}
 
 #: keys that change only the order in which the sums of a step are taken (when lists
 #: are rebuilt and particles re-sorted, which rank holds which particle), never which

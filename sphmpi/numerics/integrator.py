@@ -67,14 +67,22 @@ from sphmpi.scene.particles import FARFIELD, LIQUID, WALL
 
 
 @njit(cache=True)
-def kick_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n, dt, dynamic_wall):
-    """First half kick, drift and prediction for particles 0..n-1."""
+def _at_least(value, floor):
+    """value, or floor if value is below it (a NaN stays NaN: the detector sees it)."""
+    return floor if value < floor else value
+
+
+@njit(cache=True)
+def kick_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n, dt, dynamic_wall,
+               wall_rho_min):
+    """First half kick, drift and prediction for particles 0..n-1 (a dynamic wall's
+    density held at >= wall_rho_min [kg/m^3], see density_half_drift)."""
     hdt = 0.5 * dt
     for i in range(n):
         k = kind[i]
         if k == WALL and dynamic_wall:
-            rho[i] += hdt * drho[i]
-            rhoe[i] = rho[i] + hdt * drho[i]
+            rho[i] = _at_least(rho[i] + hdt * drho[i], wall_rho_min)
+            rhoe[i] = _at_least(rho[i] + hdt * drho[i], wall_rho_min)
             vxe[i] = 0.0
             vye[i] = 0.0
         elif k == LIQUID:
@@ -119,15 +127,22 @@ def kick_half_drift(x, y, vx, vy, rho, ax, ay, kind, vxe, vye, rhoe, n, dt):
 
 @njit(cache=True)
 def density_half_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n, dt,
-                       dynamic_wall):
+                       dynamic_wall, wall_rho_min):
     """Symplectic step, second part: rho^{n+1} = rho^n + dt drho^{n+1/2} (liquid, and
     the wall if dynamic), x^{n+1} = x^{n+1/2} + dt/2 v^{n+1/2}; the momentum pass then
-    sees rhoe = rho^{n+1} and, for the viscosity, vxe = v^{n+1/2} + dt/2 a^n."""
+    sees rhoe = rho^{n+1} and, for the viscosity, vxe = v^{n+1/2} + dt/2 a^n.
+
+    A dynamic wall's density is held at >= wall_rho_min [kg/m^3]: -inf with
+    sph.wall_tension (the default: the same bits as without the floor), rho0 without,
+    as DualSPHysics runs the dynamic boundary of Crespo et al. (2007) so that a wall in
+    tension cannot pull the liquid into it (benchmarks/NOTES.md item 19)."""
     hdt = 0.5 * dt
     for i in range(n):
         k = kind[i]
-        if k == LIQUID or (k == WALL and dynamic_wall):
+        if k == LIQUID:
             rho[i] += dt * drho[i]
+        elif k == WALL and dynamic_wall:
+            rho[i] = _at_least(rho[i] + dt * drho[i], wall_rho_min)
         if k == LIQUID:
             vxe[i] = vx[i] + hdt * ax[i]
             vye[i] = vy[i] + hdt * ay[i]
@@ -182,8 +197,9 @@ def reflect_at_plane(q, vq, vqe, n):
 
 
 @njit(cache=True)
-def final_kick(vx, vy, rho, ax, ay, drho, kind, n, dt, dynamic_wall):
-    """Second half kick for liquid particles 0..n-1 (and wall density if dynamic)."""
+def final_kick(vx, vy, rho, ax, ay, drho, kind, n, dt, dynamic_wall, wall_rho_min):
+    """Second half kick for liquid particles 0..n-1 (and wall density if dynamic, held
+    at >= wall_rho_min [kg/m^3], see density_half_drift)."""
     hdt = 0.5 * dt
     for i in range(n):
         k = kind[i]
@@ -192,7 +208,7 @@ def final_kick(vx, vy, rho, ax, ay, drho, kind, n, dt, dynamic_wall):
             vy[i] += hdt * ay[i]
             rho[i] += hdt * drho[i]
         elif k == WALL and dynamic_wall:
-            rho[i] += hdt * drho[i]
+            rho[i] = _at_least(rho[i] + hdt * drho[i], wall_rho_min)
 
 
 @njit(cache=True)
