@@ -549,3 +549,34 @@ def test_rates_invariant_under_translation_and_rotation_of_velocity(name: str) -
     np.testing.assert_allclose(ps.ax, ax, rtol=0, atol=1e-9 * sa)
     np.testing.assert_allclose(ps.ay, ay, rtol=0, atol=1e-9 * sa)
     np.testing.assert_allclose(ps.drho, drho, rtol=0, atol=1e-9 * np.max(np.abs(drho)))
+
+
+def test_delta_sph_diffusion_conserves_volume_weighted_density_and_smooths_it() -> None:
+    """The delta-SPH term of the continuity equation (sph.delta) on a lattice at rest:
+    zero for a uniform density; for a noisy one it moves each density toward its
+    neighbours' (sum V_i rho_i drho_i < 0, V = m / rho) and, being antisymmetric
+    per pair with the volumes as weights, leaves sum V_i drho_i at zero to round-off."""
+    name, h = "wendland_c2", 1.3e-5
+    delta_hc = 0.1 * h * C0
+    rng = np.random.default_rng(3)
+    ps, _ = _lattice_rates(name, 1.3, lambda x, y: 0 * x, lambda x, y: 0 * x,
+                           lambda x, y: 0 * x)
+    nl = build_neighbour_list(ps, support_radius(name, h), 3e-6)
+
+    def drho_of(rho: np.ndarray) -> np.ndarray:
+        ax, ay, drho = (np.zeros(ps.n_total) for _ in range(3))
+        compute_rates(ps.x, ps.y, ps.vx, ps.vy, rho, ps.pob2, ps.cs, ps.m, nl.pair_start,
+                      nl.pair_j, ps.n_total, KERNEL_CODES[name], h, support_radius(name, h),
+                      0.0, 0.01, ax, ay, drho, 1.0, delta_hc, None, True, False)
+        return drho
+
+    assert np.all(drho_of(np.full(ps.n_total, RHO0)) == 0.0)
+    rho = RHO0 * (1.0 + 1e-3 * rng.standard_normal(ps.n_total))
+    drho = drho_of(rho)
+    vol = ps.m / rho
+    scale = np.sum(vol * np.abs(drho))
+    assert scale > 0
+    assert abs(np.sum(vol * drho)) < 1e-12 * scale
+    dev = rho - rho.mean()
+    # measured -0.99 of its bound: drho is against the particle's deviation
+    assert np.sum(vol * dev * drho) < -0.5 * np.sum(vol * np.abs(dev * drho))
