@@ -275,6 +275,11 @@ def main(argv: list[str] | None = None) -> int:
         if not MPI.Is_initialized() or MPI.COMM_WORLD.Get_rank() == 0:
             print(f"sphmpi: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        # the reader of stdout left (e.g. `sphmpi campaign run C --dry-run | head`): no
+        # traceback, the rest of the output to /dev/null, exit 1 (Python's advice)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_ERROR
     except BaseException as exc:  # noqa: BLE001 - any failure must stop every rank
         log.error(f"{type(exc).__name__}: {exc}", exc_info=not isinstance(exc, KeyboardInterrupt))
         for h in log.handlers:
