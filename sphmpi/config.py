@@ -441,8 +441,9 @@ AUTO_MIN_LIQUID_RADIUS = 3.0
 
 def resolve_fine_radius(cfg: Config) -> float | str:
     """scene.fine_radius with "auto" resolved: AUTO_FINE_RADIUS [R0] if the scene admits
-    two levels (sph.wall is not "adami", whose wall extrapolation assumes one smoothing
-    length; liquid_radius >= AUTO_MIN_LIQUID_RADIUS; a coarse ring at least three coarse
+    two levels (sph.wall is not "adami", which takes two levels only when they are asked
+    for: validated on fewer scenes, benchmarks/NOTES.md item 19; liquid_radius >=
+    AUTO_MIN_LIQUID_RADIUS; a coarse ring at least three coarse
     kernel supports thick), else "none". Other values are returned as they are."""
     s = cfg.scene
     if s.fine_radius != "auto":
@@ -474,10 +475,6 @@ def _check_consistency(cfg: Config) -> None:
             raise ConfigError(f"scene.fine_radius = {s.fine_radius} is not inside the liquid "
                               f"(liquid_radius = {s.liquid_radius} R0): use a smaller one, or "
                               '"none" for full resolution everywhere')
-        if cfg.sph.wall == "adami":
-            raise ConfigError("scene.fine_radius does not work with sph.wall = 'adami' (its "
-                              "wall extrapolation assumes one smoothing length); use "
-                              "sph.wall = 'dynamic' or scene.fine_radius = \"none\"")
     if support <= 1.0:
         # no lattice neighbour lies strictly inside the support: no forces at all
         raise ConfigError(f"sph.h_over_dl = {cfg.sph.h_over_dl} with kernel {cfg.sph.kernel}: "

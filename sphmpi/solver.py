@@ -202,7 +202,7 @@ class Simulation:
         self._end_x, self._end_y = np.empty(0), np.empty(0)
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
-                      cfg.sph.c0, self.b, self.geo.rho_init)
+                      cfg.sph.c0, self.b, self.geo.rho_init, self.geo.refined)
             if cfg.sph.wall == "adami" else None)
         # reported quantities are those of the full scene
         self.symmetry_factor = 2 ** len(cfg.mirror_planes)

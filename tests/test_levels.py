@@ -210,8 +210,10 @@ def test_fine_radius_errors() -> None:
         load_config(overrides=["scene.fine_radius=6.0", "scene.liquid_radius=5.0"])
     with pytest.raises(ConfigError, match="fine_radius"):
         load_config(overrides=["scene.fine_radius=1.0"])
-    with pytest.raises(ConfigError, match="adami"):
-        load_config(overrides=["scene.fine_radius=2.0", "sph.wall=adami"])
+    # the Adami wall takes two levels when asked (its extrapolation per pair class,
+    # numerics.wall); "auto" keeps it on one (below)
+    assert load_config(overrides=["scene.fine_radius=2.0", "sph.wall=adami"]
+                       ).scene.fine_radius == 2.0
     with pytest.raises(ConfigError, match='"auto", "none"'):
         load_config(overrides=["scene.fine_radius=fine"])
 
@@ -219,7 +221,7 @@ def test_fine_radius_errors() -> None:
 @pytest.mark.parametrize("sets, expected", [
     ([], AUTO_FINE_RADIUS),                                   # the default scene, R_S 5 R0
     (["scene.liquid_radius=4.0", "scene.standoff=none"], AUTO_FINE_RADIUS),
-    (["sph.wall=adami"], "none"),                             # one smoothing length only
+    (["sph.wall=adami"], "none"),                             # two levels on request only
     (["scene.liquid_radius=2.5"], "none"),                    # below AUTO_MIN_LIQUID_RADIUS
     # a 1 R0 coarse ring is under three coarse supports (3 x 5.2 dL) at R0/dL 10, not at 20
     (["scene.liquid_radius=3.0", "scene.resolution=10"], "none"),

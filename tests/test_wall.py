@@ -26,9 +26,9 @@ from sphmpi.config import ConfigError, load_config
 from sphmpi.log import ensure_mpi
 from sphmpi.numerics.neighbours import build_neighbour_list, sort_owned_by_cell
 from sphmpi.numerics.rates import update_eos
-from sphmpi.numerics.wall import AdamiWall
+from sphmpi.numerics.wall import AdamiWall, extrapolate_wall_density
 from sphmpi.parallel.slabs import SlabDomain
-from sphmpi.physics.eos import tait_b, tait_density
+from sphmpi.physics.eos import tait_b, tait_density, tait_pressure
 from sphmpi.physics.kernels import KERNEL_CODES, kernel_w, support_radius
 from sphmpi.scene.geometry import scene_geometry
 from sphmpi.scene.particles import FARFIELD, LIQUID, WALL
@@ -255,6 +255,35 @@ def test_free_slip_keeps_the_normal_viscosity(monkeypatch):
         ay[wall] = sim.ps.ay[: sim.ps.n_local][near_wall_liquid(sim)]
     assert np.all(ay["dynamic"] > 0)  # pushed back
     np.testing.assert_allclose(ay["adami"], ay["dynamic"], rtol=1e-9)
+
+
+def test_two_level_extrapolation_weights_each_pair_by_its_class_and_mass():
+    """A coarse wall particle (level 1) with a fine (level 0, mass m) and a coarse
+    (level 1, mass 4 m) liquid neighbour, and a coarse one beyond its class's support
+    (2 x 2.6 h_fine): p_w = sum m_f p_f W(r_f, h_wf) / sum m_f W(r_f, h_wf), with h_wf
+    = 1.5 h and 2 h; on one level (no levels passed) Adami's unweighted average with h."""
+    code, h = KERNEL_CODES["wendland_c2"], 1.3e-5
+    support = support_radius("wendland_c2", h)
+    x = np.array([0.0, 1.2 * h, 0.0, 0.0])          # wall, fine, coarse, coarse too far
+    y = np.array([0.0, 0.0, 2.5 * h, 4.1 * h])
+    level = np.array([1, 0, 1, 1], dtype=np.int8)
+    m = np.array([4.0, 1.0, 4.0, 4.0]) * 1e-7
+    p = np.array([0.0, 7e6, 3e6, 1e9])
+    walls, start, wall_f = np.array([0]), np.array([0, 3]), np.array([1, 2, 3])
+    w1 = m[1] * kernel_w(code, 1.2 * h, 1.5 * h)
+    w2 = m[2] * kernel_w(code, 2.5 * h, 2.0 * h)
+    assert 4.1 * h >= 2.0 * support > 2.5 * h
+    expected = {True: (w1 * p[1] + w2 * p[2]) / (w1 + w2)}
+    u1, u2 = kernel_w(code, 1.2 * h, h), 0.0  # one level: only the fine one is in range
+    expected[False] = p[1] * u1 / (u1 + u2)
+    for refined in (True, False):
+        rho, rhoe = np.full(4, RHO0), np.full(4, RHO0)
+        n_iso = extrapolate_wall_density(x, y, p, rho, rhoe, walls, start, wall_f, code, h,
+                                         support, RHO0, B, -1.0,
+                                         level if refined else None, m if refined else None)
+        assert n_iso == 0
+        assert tait_pressure(rhoe[0], RHO0, B) == pytest.approx(expected[refined], rel=1e-9)
+    assert expected[True] != pytest.approx(expected[False], rel=1e-3)
 
 
 def test_config_accepts_adami_and_lists_it():

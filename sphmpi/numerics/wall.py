@@ -54,7 +54,7 @@ from numba import njit
 from sphmpi.numerics.neighbours import NeighbourList
 from sphmpi.parallel.slabs import SlabDomain
 from sphmpi.physics.eos import tait_density_b, tait_pressure, tait_sound_speed
-from sphmpi.physics.kernels import kernel_w
+from sphmpi.physics.kernels import PAIR_CLASS_SCALE, kernel_w
 from sphmpi.scene.particles import LIQUID, WALL, ParticleSet
 
 
@@ -144,13 +144,22 @@ def wall_neighbours(x: np.ndarray, y: np.ndarray, kind: np.ndarray, pair_start: 
 def extrapolate_wall_density(x: np.ndarray, y: np.ndarray, p: np.ndarray, rho: np.ndarray,
                              rhoe: np.ndarray, walls: np.ndarray, wall_start: np.ndarray,
                              wall_f: np.ndarray, kernel_code: int, h: float, support: float,
-                             rho0: float, b: float, rho_isolated: float) -> int:
+                             rho0: float, b: float, rho_isolated: float,
+                             level: np.ndarray | None = None,
+                             m: np.ndarray | None = None) -> int:
     """Adami's wall pressure (Eq 27, g - a_w = 0) as a density, for the owned walls.
 
     p_w = sum_f p_f W_wf / sum_f W_wf over the liquid f with r_wf < support
     (p [Pa] of the liquid from the current EOS update); rhoe[w] = rho[w] =
     rho0 (1 + p_w/B)^(1/7) [kg/m^3]; ``rho_isolated`` where no liquid is within
     the support. Returns the number of such isolated wall particles.
+
+    With two resolution levels (``level`` and the masses ``m`` [kg/m] given) each
+    pair takes the pair loop's smoothing length, h_wf = h PAIR_CLASS_SCALE[t] with
+    t = level_w + level_f, and its support, and each liquid particle counts with its
+    mass, p_w = sum_f m_f p_f W_wf / sum_f m_f W_wf: Eq 27 assumes particles of one
+    volume, and a coarse particle stands for four fine ones. On one level (None) the
+    branch is compiled out, and the weights are Adami's.
     """
     s2 = support * support
     n_isolated = 0
@@ -165,9 +174,15 @@ def extrapolate_wall_density(x: np.ndarray, y: np.ndarray, p: np.ndarray, rho: n
             dx = xw - x[f]
             dy = yw - y[f]
             r2 = dx * dx + dy * dy
-            if r2 >= s2:
-                continue
-            wk = kernel_w(kernel_code, math.sqrt(r2), h)
+            if level is None:
+                if r2 >= s2:
+                    continue
+                wk = kernel_w(kernel_code, math.sqrt(r2), h)
+            else:
+                scale = PAIR_CLASS_SCALE[level[w] + level[f]]
+                if r2 >= s2 * scale * scale:
+                    continue
+                wk = m[f] * kernel_w(kernel_code, math.sqrt(r2), h * scale)
             wsum += wk
             psum += p[f] * wk
         if wsum > 0.0:
@@ -199,12 +214,16 @@ class AdamiWall:
 
     kernel_code, h [m], support [m]: the kernel; rho0 [kg/m^3], c0 [m/s], b [Pa]:
     the Tait EOS; rho_isolated [kg/m^3]: density of a wall particle without liquid
-    within the support (the density of P_inf, see the module docstring).
+    within the support (the density of P_inf, see the module docstring); refined:
+    two resolution levels (scene.fine_radius).
     """
 
     def __init__(self, kernel_code: int, h: float, support: float, rho0: float, c0: float,
-                 b: float, rho_isolated: float) -> None:
+                 b: float, rho_isolated: float, refined: bool = False) -> None:
         self.kernel_code, self.h, self.support = kernel_code, h, support
+        #: two resolution levels (ps.level): each pair with its class's h (see
+        #: extrapolate_wall_density)
+        self.refined = refined
         self.rho0, self.c0, self.b, self.rho_isolated = rho0, c0, b, rho_isolated
         self._built_for: NeighbourList | None = None
         self._lists: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -225,6 +244,7 @@ class AdamiWall:
         walls, wall_start, wall_f, all_walls = self.lists(ps, nlist)
         extrapolate_wall_density(ps.x, ps.y, ps.p, ps.rho, ps.rhoe, walls, wall_start, wall_f,
                                  self.kernel_code, self.h, self.support, self.rho0, self.b,
-                                 self.rho_isolated)
+                                 self.rho_isolated, ps.level if self.refined else None,
+                                 ps.m if self.refined else None)
         domain.exchange_scalar(ps, "rhoe")
         wall_eos(all_walls, ps.rhoe, ps.p, ps.pob2, ps.cs, self.rho0, self.c0, self.b)
