@@ -291,6 +291,8 @@ TTS_RUNS: list[tuple[str, list[str]]] = [
     ("sphmpi one level, CFL 1.0", ["scene.fine_radius=none", "time.cfl=1.0"]),
     ("sphmpi one level, predictor, CFL 0.25 (the default until session 4)",
      ["scene.fine_radius=none", "time.integrator=predictor", "time.cfl=0.25"]),
+    ("sphmpi Adami wall, two levels, CFL 0.8 (a candidate default, benchmarks/NOTES.md 19)",
+     ["sph.wall=adami", "scene.fine_radius=2.0", "time.cfl=0.8"]),
 ]
 
 
