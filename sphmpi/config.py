@@ -90,7 +90,7 @@ class SphConfig:
     #: on the liquid? false holds it at >= rho0, as DualSPHysics's dynamic boundary
     #: does; not the default: at gamma 1.2, 50 MPa it moved the peak wall pressure away
     #: from the Adami wall's (1073 against 708 MPa at R0/dL 40; 746 with tension) and
-    #: to 2761 MPa at R0/dL 80 (780 with tension): benchmarks/NOTES.md item 19
+    #: to 2761 MPa at R0/dL 80 (781 with tension): benchmarks/NOTES.md item 19
     wall_tension: bool = True
     gradient_correction: str = "lattice"
     delta: float = 0.0
