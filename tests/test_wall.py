@@ -309,12 +309,16 @@ def sphmpi_run(ranks: int, *args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def collapses(tmp_path_factory) -> dict[str, Path]:
     """Tiny gamma = 1.2 collapses: adami on 1 rank (with snapshots and checkpoints)
-    and on 2 ranks, and the dynamic wall on 1 rank."""
+    and on 2 ranks, the dynamic wall on 1 rank, and adami on two levels on 1 and 2."""
     base = tmp_path_factory.mktemp("wall")
     runs = {"adami1": (1, ["--set", "sph.wall=adami", "--set", "output.snapshot_every=50",
                            "--set", "output.checkpoint_every=200"]),
             "adami2": (2, ["--set", "sph.wall=adami"]),
             "dynamic1": (1, ["--set", "sph.wall=dynamic"])}
+    # the Adami wall on two levels (R_S 4 R0: a coarse ring over three coarse supports)
+    levels = ["--set", "sph.wall=adami", "--set", "scene.fine_radius=2.0",
+              "--set", "scene.liquid_radius=4"]
+    runs.update({"adami_levels1": (1, levels), "adami_levels2": (2, levels)})
     for name, (ranks, extra) in runs.items():
         r = sphmpi_run(ranks, "--out", str(base / name), *TINY, *extra)
         assert r.returncode == 0, r.stderr
@@ -347,9 +351,14 @@ def test_adami_wall_collapse_no_liquid_through_the_wall(collapses):
 
 @pytest.mark.slow
 @pytest.mark.mpi
-def test_adami_wall_one_and_two_ranks_agree(collapses):
-    a = xr.open_dataset(collapses["adami1"] / "timeseries.nc")
-    b = xr.open_dataset(collapses["adami2"] / "timeseries.nc")
+@pytest.mark.parametrize("one, two", [("adami1", "adami2"),
+                                      ("adami_levels1", "adami_levels2")])
+def test_adami_wall_one_and_two_ranks_agree(collapses, one, two):
+    """The same series on 1 and 2 ranks over the first 300 steps (to 1e-8 of each
+    series' scale: only the order of the sums differs), on one level and on two."""
+    assert summary(collapses[one])["status"] == "done"
+    a = xr.open_dataset(collapses[one] / "timeseries.nc")
+    b = xr.open_dataset(collapses[two] / "timeseries.nc")
     first = a["step"].values <= 300
     assert first.sum() >= 60
     for name in a.data_vars:
