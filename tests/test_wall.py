@@ -187,9 +187,9 @@ def test_liquid_at_rest_stays_at_rest_whatever_the_wall_held(monkeypatch, wall):
 @pytest.mark.parametrize("integrator", ["symplectic", "predictor"])
 def test_dynamic_wall_pushes_but_never_pulls_unless_wall_tension(monkeypatch, integrator):
     """Liquid leaving a dynamic wall (vy = +V_HAMMER, the wall at the liquid's density):
-    the continuity equation lowers the wall's density. By default (sph.wall_tension =
-    false) it stops at rho0 (p = 0) exactly, and the wall slows the liquid less; with
-    wall_tension = true it falls below rho0 (measured 997.0-997.4 kg/m^3 after 50 steps)
+    the continuity equation lowers the wall's density. With sph.wall_tension = false it
+    stops at rho0 (p = 0) exactly, and the wall slows the liquid less; with true (the
+    default) it falls below rho0 (measured 997.0-997.4 kg/m^3 after 50 steps)
     and, in tension, pulls the liquid back (mean liquid vy 0.34-0.35 against 0.39-0.41
     V_HAMMER). Both integrators' wall updates are covered."""
     lowest, mean_vy = {}, {}
@@ -260,7 +260,7 @@ def test_free_slip_keeps_the_normal_viscosity(monkeypatch):
 def test_two_level_extrapolation_weights_each_pair_by_its_class_and_mass():
     """A coarse wall particle (level 1) with a fine (level 0, mass m) and a coarse
     (level 1, mass 4 m) liquid neighbour, and a coarse one beyond its class's support
-    (2 x 2.6 h_fine): p_w = sum m_f p_f W(r_f, h_wf) / sum m_f W(r_f, h_wf), with h_wf
+    (twice the fine support, 4 h): p_w = sum m_f p_f W(r_f, h_wf) / sum m_f W(r_f, h_wf), with h_wf
     = 1.5 h and 2 h; on one level (no levels passed) Adami's unweighted average with h."""
     code, h = KERNEL_CODES["wendland_c2"], 1.3e-5
     support = support_radius("wendland_c2", h)
