@@ -112,7 +112,8 @@ class TimeConfig:
 
     ``integrator = "symplectic"`` (default) is leapfrog with the density
     drifted like the positions, at the midpoint (numerics.integrator): it
-    keeps the liquid's sound waves neutral, so CFL 0.5 is safe;
+    keeps the liquid's sound waves neutral, so CFL 0.7 (the default) is safe
+    wherever CFL 0.5 is (benchmarks/NOTES.md 20);
     ``"predictor"`` is LAMMPS's ``fix sph`` (density kicked like the
     velocities, rates at predicted values; the paper's), whose sound waves grow
     slowly unless the viscosity damps them (CFL 0.25 with alpha = 0.1).
@@ -127,7 +128,7 @@ class TimeConfig:
 
     integrator: str = "symplectic"
     dt: float | str = "cfl"
-    cfl: float = 0.5
+    cfl: float = 0.7
     t_end: float | str = "auto"
     auto_margin: float = 0.1
     decay_fraction: float = 0.1
