@@ -31,9 +31,10 @@ listed too.
 
 Time to solution (``--no-tts`` skips it): the whole gamma = 1.2, 5 MPa,
 R0/dL = 40 collapse on 2 ranks: sphmpi with its default method (Wendland C2,
-symplectic integrator at CFL 0.5, half domain, two resolution levels, early
-stop), the same on one level (``scene.fine_radius = "none"``), and at CFL 1.0
-and with the predictor integrator for comparison (``TTS_RUNS``), against LAMMPS
+symplectic integrator at CFL 0.7, half domain, two resolution levels, early
+stop), the same on one level (``scene.fine_radius = "none"``), and at CFL 0.5
+(the default until session 12) and 1.0 and with the predictor integrator for
+comparison (``TTS_RUNS``), against LAMMPS
 with the paper's settings run for the same physical time (t_end of the default
 run). That favours LAMMPS: the
 paper's method collapses later than the default one (benchmarks/results/
@@ -284,11 +285,11 @@ def wendland_cutoff_rate(resolution: int, steps: int, repeats: int, lammps: Path
 #: the sphmpi runs of the time-to-solution table: (label, --set overrides); the first is
 #: the recommended default, the others show what the step and the integrator buy
 TTS_RUNS: list[tuple[str, list[str]]] = [
-    ("sphmpi default (symplectic, CFL 0.5, two levels)", []),
+    ("sphmpi default (symplectic, CFL 0.7, two levels)", []),
     ("sphmpi one level (scene.fine_radius = none, the default until session 7)",
      ["scene.fine_radius=none"]),
     ("sphmpi default at CFL 1.0", ["time.cfl=1.0"]),
-    ("sphmpi one level, CFL 1.0", ["scene.fine_radius=none", "time.cfl=1.0"]),
+    ("sphmpi default at CFL 0.5 (the default until session 12)", ["time.cfl=0.5"]),
     ("sphmpi one level, predictor, CFL 0.25 (the default until session 4)",
      ["scene.fine_radius=none", "time.integrator=predictor", "time.cfl=0.25"]),
     ("sphmpi Adami wall, two levels, CFL 0.8 (a candidate default, benchmarks/NOTES.md 19)",
@@ -395,7 +396,7 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
         po, pt = statistics.median(o.process), statistics.median(t.process)
         lines += ["", "## Time to solution: the whole gamma = 1.2, 5 MPa, R0/dL = 40 collapse, "
                   "2 ranks", "",
-                  "sphmpi: its default method (Wendland C2, symplectic integrator, CFL 0.5 "
+                  "sphmpi: its default method (Wendland C2, symplectic integrator, CFL 0.7 "
                   "step, half domain, liquid radius 4 R0, t_end = auto: the collapse detected "
                   "and the wall pressure decayed; scene.fine_radius = auto: twice the "
                   "spacing beyond 2 R0), the same on one level, and other "

@@ -29,7 +29,7 @@ from sphmpi.campaign import check_case, load_campaign, main, parse_campaign
 from sphmpi.campaign.cube import aggregate, characteristic_pressure
 from sphmpi.campaign.results import instability_reason
 from sphmpi.campaign.runner import CampaignLock
-from sphmpi.config import build_config, load_config
+from sphmpi.config import TimeConfig, build_config, load_config
 
 REPO = Path(__file__).resolve().parents[1]
 SMOKE = REPO / "campaigns" / "smoke.toml"
@@ -246,7 +246,8 @@ def test_patch_applies_to_matching_cases_only() -> None:
                               "time.cfl = 0.2\n")
     camp = parse_campaign(text)
     cfl = {c.name: c.config.time.cfl for c in camp.cases}
-    assert cfl == {"nowall_p50MPa_r10": 0.2, "g0.6_p50MPa_r10": 0.2, "g1.2_p50MPa_r10": 0.5}
+    assert cfl == {"nowall_p50MPa_r10": 0.2, "g0.6_p50MPa_r10": 0.2,
+                   "g1.2_p50MPa_r10": TimeConfig.cfl}
 
 
 # ============================================================================ variants
