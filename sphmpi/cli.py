@@ -285,7 +285,11 @@ def main(argv: list[str] | None = None) -> int:
         for h in log.handlers:
             h.flush()
         if MPI.Is_initialized() and MPI.COMM_WORLD.Get_size() > 1:
-            # the other ranks may be waiting in a collective: end the whole job now
+            # the other ranks may be waiting in a collective: end the whole job now,
+            # after a moment for mpiexec to forward the message (on a loaded machine
+            # the abort's teardown could drop this rank's last stderr lines: 1 of 4
+            # runs of tests/test_mpi.py's fault test, session 12)
+            time.sleep(0.2)
             MPI.COMM_WORLD.Abort(EXIT_ERROR)
         return EXIT_ERROR
 

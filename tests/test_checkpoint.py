@@ -126,11 +126,11 @@ def test_resume_without_checkpoint_is_bad_input(tmp_path):
 
 def test_wall_clock_checkpoints(tmp_path, reference):
     out = tmp_path / "clock"
-    r = run(1, "--set", "scene.resolution=16", "--set", 'output.checkpoint_every="0.3s"',
+    r = run(1, "--set", "scene.resolution=16", "--set", 'output.checkpoint_every="0.1s"',
             "--out", str(out))
     assert r.returncode == 0, r.stderr
     ckpts = sorted((out / "checkpoints").glob("ckpt_*.h5"))
-    assert 1 <= len(ckpts) <= 2  # written on the clock, the last two kept
+    assert len(ckpts) == 2  # written on the clock (a run of ~1 s), the last two kept
     # resuming from the older one reproduces the run exactly
     ckpts[-1].unlink()
     (out / "summary.json").unlink()

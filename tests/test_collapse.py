@@ -90,8 +90,10 @@ def _run(overrides: list[str], track_wall: bool = False) -> Run:
 
 
 def _scene(standoff: str, liquid_radius: float) -> list[str]:
+    # a record every 5 steps: the series checks below want > 20 samples of a run
+    # this small (~200 steps at the default CFL)
     return [f"scene.standoff={standoff}", "scene.resolution=12",
-            f"scene.liquid_radius={liquid_radius}", f"scene.p_inf={P_INF}"]
+            f"scene.liquid_radius={liquid_radius}", f"scene.p_inf={P_INF}", "output.every=5"]
 
 
 @pytest.fixture(scope="module")

@@ -90,12 +90,12 @@ def test_mass_and_count_conserved_through_migration_and_rebalancing(tmp_path):
 
 def test_y_slabs_give_the_same_run(tmp_path, one_and_two):
     r = sphmpi(2, tmp_path / "y", *SCENE, *one_and_two[2], "--set", "parallel.axis=y",
-               "--set", "time.t_end=3e-7")
+               "--set", "time.t_end=4.5e-7")
     assert r.returncode == 0, r.stderr
     a = xr.open_dataset(one_and_two[0] / "timeseries.nc")
     b = xr.open_dataset(tmp_path / "y" / "timeseries.nc")
     steps, ia, ib = np.intersect1d(a["step"].values, b["step"].values, return_indices=True)
-    assert len(steps) >= 25  # 250 steps
+    assert len(steps) >= 25  # >= 125 steps (output.every = 5)
     ka, kb = a["kinetic_energy"].values[ia], b["kinetic_energy"].values[ib]
     assert np.max(np.abs(ka - kb)) / np.max(ka) < 1e-8
 

@@ -167,16 +167,18 @@ def test_wall_pressure_is_the_shepard_average_with_mirror_ghosts():
 def test_liquid_at_rest_stays_at_rest_whatever_the_wall_held(monkeypatch, wall):
     """Liquid at P over wall particles that start at rho0 (p = 0): the adami wall
     takes the liquid's pressure at once, so over 100 steps (the sound crosses the
-    block three times) the liquid stays at rest, max |v| < 1e-6 P/(rho0 c0): the
-    wall pressure matches the liquid's to 1e-6 P (a mismatch dp launches the liquid
+    block three times) the liquid stays at rest, max |v| < 1e-6 P/(rho0 c0) at every
+    step: the wall pressure matches the liquid's to 1e-6 P (a mismatch dp launches the liquid
     at the water-hammer speed dp/(rho0 c0)). The dynamic wall, which carries its
     own density, is the control: it pulls the liquid in at that speed."""
     sim = block_simulation(monkeypatch, wall, rho_wall=RHO0)
+    ps = sim.ps
+    vmax = 0.0  # over all 100 steps: the pulled liquid oscillates as the wave reflects
     for _ in range(100):
         sim.advance()
-    ps = sim.ps
-    liquid = ps.kind[: ps.n_local] == LIQUID
-    vmax = float(np.max(np.hypot(ps.vx[: ps.n_local], ps.vy[: ps.n_local])[liquid]))
+        n = ps.n_local
+        liquid = ps.kind[:n] == LIQUID
+        vmax = max(vmax, float(np.max(np.hypot(ps.vx[:n], ps.vy[:n])[liquid])))
     assert 100 * sim.state.dt * C0 > 3 * 10 * sim.geo.dl
     if wall == "adami":
         assert vmax < 1e-6 * V_HAMMER
