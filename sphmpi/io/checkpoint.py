@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import h5py
 import numpy as np
 
 from sphmpi.io.atomic import atomic_path
@@ -70,6 +69,8 @@ def write_checkpoint(out_dir: Path, ckpt: Checkpoint, keep: int = 2) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     groups = {"particles": ckpt.particles, "series": ckpt.series,
               "meta": {"rank_counts": ckpt.rank_counts, "cuts": ckpt.cuts}}
+    import h5py  # here, not at the top: a run that writes none does not need it (~50 ms)
+
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             for gname, arrays in groups.items():
@@ -91,6 +92,8 @@ def list_checkpoints(out_dir: Path) -> list[Path]:
 
 def read_checkpoint(path: Path) -> Checkpoint:
     """Read and verify one checkpoint; CheckpointError if it is unusable."""
+    import h5py
+
     try:
         with h5py.File(path, "r") as f:
             groups = {g: {k: f[g][k][()] for k in f[g]} for g in ("particles", "series", "meta")}

@@ -54,13 +54,12 @@ frames written by this writer object (a new writer starts new collections).
 from __future__ import annotations
 
 import base64
+import html
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Mapping
-from xml.sax.saxutils import quoteattr
 
-import h5py
 import numpy as np
 
 from .atomic import atomic_path, atomic_write_text
@@ -186,6 +185,8 @@ def _frame_arrays(fields: Mapping[str, np.ndarray],
 
 
 def _write_h5(path: Path, step: int, time: float, arrays: list[_Array]) -> None:
+    import h5py  # here, not at the top: a run without snapshots does not need it (~50 ms)
+
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["time"] = float(time)
@@ -205,7 +206,7 @@ def _vtk_data_array(a: _Array, name: str | None = None) -> str:
     # Uncompressed inline binary: base64 of (UInt64 byte count + bytes), one stream.
     payload = base64.b64encode(np.uint64(len(raw)).astype("<u8").tobytes() + raw)
     comps = f' NumberOfComponents="{a.components}"' if a.components > 1 else ""
-    return (f'<DataArray type="{vtk_type}" Name={quoteattr(name or a.name)}{comps} '
+    return (f'<DataArray type="{vtk_type}" Name="{html.escape(name or a.name)}"{comps} '
             f'format="binary">\n{payload.decode("ascii")}\n</DataArray>')
 
 
