@@ -209,9 +209,7 @@ class SlabDomain:
         are appended in rank order, so storage order stays deterministic."""
         nl = ps.n_local
         if self.size == 1:
-            if ps.n_total != nl:
-                ps.set_arrays({f: getattr(ps, f)[:nl] for f in MIGRATE_FLOATS},
-                              {f: getattr(ps, f)[:nl] for f in INT_FIELDS}, nl)
+            ps.drop_ghosts()
             return
         t0 = MPI.Wtime()
         dest = self._owner(self._coord(ps)[:nl])
@@ -236,7 +234,10 @@ class SlabDomain:
             sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
             rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
             self.comm.Alltoallv([send, (sc, sd)], [recv, (rc, rd)])
-        # a view when nobody left (the common case between rebalances): no copy
+        if len(leave) == 0 and n_in == 0:  # the common case between re-balances
+            ps.drop_ghosts()
+            self.comm_seconds += MPI.Wtime() - t0
+            return
         keep = slice(0, nl) if len(leave) == 0 else np.nonzero(stays)[0]
         floats = {f: np.concatenate([getattr(ps, f)[keep], frecv[:, k]])
                   for k, f in enumerate(MIGRATE_FLOATS)}
@@ -268,12 +269,23 @@ class SlabDomain:
 
     # -- halo -----------------------------------------------------------------
     def build_halo(self, ps: ParticleSet) -> None:
-        """Append ghosts from both neighbours, then mirror ghosts (ps holds owned only)."""
+        """Append ghosts from both neighbours, then mirror ghosts (ps holds owned only),
+        with one new set of arrays for all of them."""
         t0 = MPI.Wtime()
-        self._build_neighbour_ghosts(ps)
+        floats, ints = self._neighbour_ghost_rows(ps)
         self._mirror_lists = []
-        for axis in self.mirrors:
-            self._add_mirrors(ps, axis)
+        n = ps.n_total
+        if len(floats["x"]) or self.mirrors:
+            # the held rows that mirrors copy: owned | neighbour ghosts (| x-mirrors)
+            held_f = {f: np.concatenate([getattr(ps, f)[:n], floats[f]]) for f in GHOST_FLOATS}
+            held_i = {f: np.concatenate([getattr(ps, f)[:n].astype(np.int64), ints[f]])
+                      for f in INT_FIELDS}
+            for axis in self.mirrors:
+                self._add_mirror_rows(held_f, held_i, axis)
+            n_new = len(held_f["x"]) - n
+            allf = {f: held_f[f] if f in held_f else
+                    np.concatenate([getattr(ps, f)[:n], np.zeros(n_new)]) for f in MIGRATE_FLOATS}
+            ps.set_arrays(allf, held_i, ps.n_local)
         image_of = np.full(ps.n_total, -1, dtype=np.int64)
         image_of[: ps.n_local] = np.arange(ps.n_local)
         for src, start, _ in self._mirror_lists:  # a y-mirror of an x-mirror resolves too
@@ -281,22 +293,15 @@ class SlabDomain:
         self.image_of = image_of
         self.comm_seconds += MPI.Wtime() - t0
 
-    def _append_ghosts(self, ps: ParticleSet, floats: dict[str, np.ndarray],
-                       ints: dict[str, np.ndarray]) -> None:
-        """Append ghost rows (only GHOST_FLOATS and INT_FIELDS are meaningful)."""
-        n_old, n_new = ps.n_total, len(floats["x"])
-        allf = {}
-        for f in MIGRATE_FLOATS:
-            tail = floats[f] if f in floats else np.zeros(n_new)
-            allf[f] = np.concatenate([getattr(ps, f)[:n_old], tail])
-        alli = {f: np.concatenate([getattr(ps, f)[:n_old].astype(np.int64),
-                                   ints[f].astype(np.int64)]) for f in INT_FIELDS}
-        ps.set_arrays(allf, alli, ps.n_local)
-
-    def _build_neighbour_ghosts(self, ps: ParticleSet) -> None:
+    def _neighbour_ghost_rows(self, ps: ParticleSet
+                              ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """Send this rank's owned particles within halo_width of each face to the
+        neighbour beyond it; returns the rows received (GHOST_FLOATS and INT_FIELDS,
+        left neighbour's first), and sets up the per-step exchange lists."""
         self._send_idx, self._send_buf, self._recv_buf, self._recv_slices = [], [], [], []
         if self.size == 1:
-            return
+            return ({f: np.empty(0) for f in GHOST_FLOATS},
+                    {f: np.empty(0, np.int64) for f in INT_FIELDS})
         nl = ps.n_local
         coord = self._coord(ps)[:nl]
         lo, hi = self.cuts[self.rank], self.cuts[self.rank + 1]
@@ -325,21 +330,24 @@ class SlabDomain:
             self._send_buf.append(np.empty((len(idx), len(GHOST_STEP_FLOATS))))
             self._recv_buf.append(np.empty((n_recv, len(GHOST_STEP_FLOATS))))
         fr, ir = np.concatenate(blocks_f), np.concatenate(blocks_i)
-        self._append_ghosts(ps, {f: fr[:, k] for k, f in enumerate(GHOST_FLOATS)},
-                            {f: ir[:, k] for k, f in enumerate(INT_FIELDS)})
+        return ({f: fr[:, k] for k, f in enumerate(GHOST_FLOATS)},
+                {f: ir[:, k] for k, f in enumerate(INT_FIELDS)})
 
-    def _add_mirrors(self, ps: ParticleSet, axis: str) -> None:
-        n = ps.n_total
-        coord = (ps.x if axis == "x" else ps.y)[:n]
+    def _add_mirror_rows(self, held_f: dict[str, np.ndarray], held_i: dict[str, np.ndarray],
+                         axis: str) -> None:
+        """Append to the held rows the mirror image in the plane ``axis`` = 0 of every
+        held row within halo_width of it (normal coordinate and velocity reflected)."""
+        n = len(held_f["x"])
+        coord = held_f["x"] if axis == "x" else held_f["y"]
         src = np.nonzero(coord < self.halo_width)[0]
-        floats = {f: getattr(ps, f)[src].copy() for f in GHOST_FLOATS}
-        ints = {f: getattr(ps, f)[src] for f in INT_FIELDS}
         flip_x = axis == "x"
-        names = ("x", "vxe") if flip_x else ("y", "vye")
-        for f in names:
-            floats[f] = -floats[f]
+        flipped = ("x", "vxe") if flip_x else ("y", "vye")
+        for f in GHOST_FLOATS:
+            rows = held_f[f][src]
+            held_f[f] = np.concatenate([held_f[f], -rows if f in flipped else rows])
+        for f in INT_FIELDS:
+            held_i[f] = np.concatenate([held_i[f], held_i[f][src]])
         self._mirror_lists.append((src, n, flip_x))
-        self._append_ghosts(ps, floats, ints)
 
     def exchange_ghosts(self, ps: ParticleSet) -> None:
         """Refresh ghost positions, predicted velocities and densities (every step)."""

@@ -87,6 +87,13 @@ class ParticleSet:
         self.n_local = n_local
         self.n_total = n
 
+    def drop_ghosts(self) -> None:
+        """Keep the owned particles only (n_total = n_local). The arrays keep their
+        length: the rows past n_total are stale until the next halo replaces every
+        array (SlabDomain.build_halo), which reads only rows < n_total; a copy of
+        every array here would be one more per rebuild."""
+        self.n_total = self.n_local
+
     def permute_local(self, order: np.ndarray) -> None:
         """Reorder the owned particles by ``order`` (a permutation of range(n_local))."""
         nl = self.n_local
