@@ -77,7 +77,8 @@ def test_image_of_maps_every_mirror_to_its_owned_particle(quarter: Simulation) -
     assert np.any(ps.x[mirrors] < 0) and np.any(ps.y[mirrors] < 0)  # both planes
 
 
-def _interp(sim: Simulation, cap: float) -> np.ndarray:
+def _interp_all(sim: Simulation, cap: float) -> np.ndarray:
+    """(phi, wsum, pw) at the void-grid points, each point capped at ``cap``."""
     ps, geo, grid, g = sim.ps, sim.geo, sim.nlist.grid, sim.grids
     k = len(g.void_x)
     out = np.zeros((3, k))
@@ -86,7 +87,11 @@ def _interp(sim: Simulation, cap: float) -> np.ndarray:
                           grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                           geo.support, sim.cfg.sph.rho0, sim.b, np.full(k, cap),
                           out[0], out[1], out[2])
-    return out[0]
+    return out
+
+
+def _interp(sim: Simulation, cap: float) -> np.ndarray:
+    return _interp_all(sim, cap)[0]
 
 
 def test_capped_void_test_is_exact(quarter: Simulation) -> None:
@@ -98,6 +103,10 @@ def test_capped_void_test_is_exact(quarter: Simulation) -> None:
     np.testing.assert_array_equal(capped[void], full[void])  # summed in full, bit for bit
     assert np.all(capped[~void] <= full[~void])
     assert np.any(capped[~void] < full[~void])  # the cap did stop early somewhere
+    # an uncapped point gets the liquid's Shepard sums; a capped one phi alone
+    shepard = _interp_all(quarter, np.inf)[1:]
+    assert np.all(shepard[0][~void] > 0)
+    assert np.all(_interp_all(quarter, VOID_PHI)[1:] == 0.0)
 
 
 def test_void_points_see_the_mirror_images(quarter: Simulation) -> None:

@@ -105,8 +105,9 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
     A point stops adding once its phi reaches ``phi_cap[g]`` (np.inf: never): every
     term is >= 0, so a share at the cap means a total at or above it, and a total
     below it is summed in full, bit for bit. The void test phi < 0.5 needs no more,
-    and skips about half the work in the liquid; wsum and pw of such a point are
-    then partial (meaningless).
+    and skips about half the work in the liquid. A capped point (finite cap) sums
+    phi only: its wsum and pw are left as they were (the void test does not read
+    them, and the pressure's power 7 per liquid neighbour was most of its cost).
 
     Only the points whose x (``along_x``) or y coordinate [m] lies in [lo, hi) are
     summed, those that a rank's particles reach; the others are left as they are.
@@ -134,6 +135,7 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
         a_w = 0.0
         a_pw = 0.0
         cap = phi_cap[g]
+        shepard = cap == np.inf  # wsum and pw wanted (an uncapped point)
         reach = 1  # the stencil's half-width in cells
         if near is not None:
             reach = 2 if near[min(max(cy, 0), ncy - 1) * ncx + min(max(cx, 0), ncx - 1)] else 1
@@ -172,7 +174,7 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
                         rho_j = rho[src]
                         vw = m[j] / rho_j * wk
                         a_phi += vw
-                        if kind[j] == LIQUID:
+                        if shepard and kind[j] == LIQUID:
                             a_w += vw
                             a_pw += vw * tait_pressure(rho_j, rho0, b)
                         if a_phi >= cap:
