@@ -133,7 +133,7 @@ def test_wall_clock_checkpoints(tmp_path, reference):
             "--out", str(out))
     assert r.returncode == 0, r.stderr
     ckpts = sorted((out / "checkpoints").glob("ckpt_*.h5"))
-    assert len(ckpts) == 2  # written on the clock (a run of ~1 s), the last two kept
+    assert len(ckpts) == 2  # written on the clock (a loop of ~0.5 s here), the last two kept
     # resuming from the older one reproduces the run exactly
     ckpts[-1].unlink()
     (out / "summary.json").unlink()

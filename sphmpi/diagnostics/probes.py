@@ -107,7 +107,8 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
     below it is summed in full, bit for bit. The void test phi < 0.5 needs no more,
     and skips about half the work in the liquid. A capped point (finite cap) sums
     phi only: its wsum and pw are left as they were (the void test does not read
-    them, and the pressure's power 7 per liquid neighbour was most of its cost).
+    them; it saves the pressure's power 7 per liquid neighbour, a few percent of
+    the void grid's time on the TTS scene, benchmarks/NOTES.md 20).
 
     Only the points whose x (``along_x``) or y coordinate [m] lies in [lo, hi) are
     summed, those that a rank's particles reach; the others are left as they are.
