@@ -123,8 +123,8 @@ class SkinPairTuner:
         self._recent.append(seconds_per_pair)
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
-def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
+@njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
+def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   rho: np.ndarray, pob2: np.ndarray, cs: np.ndarray, m: np.ndarray,
                   pair_start: np.ndarray, pair_j: np.ndarray, n_total: int,
                   kernel_code: int, h: float, support: float, alpha: float, eps: float,
@@ -134,56 +134,7 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   momentum: bool = True, level: np.ndarray | None = None,
                   class_constants: np.ndarray | None = None,
                   skip_skin: bool = True) -> None:
-    """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
-
-    For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
-
-        drho_i += m_j (v_ij . x_ij) F        drho_j += m_i (v_ij . x_ij) F
-        a_i    -= m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) F x_ij     a_j += m_i (...) F x_ij
-
-    Pairs in the list farther apart than ``support`` (inside the skin) add nothing.
-    ``grad_scale`` multiplies every kernel gradient (the lattice correction of
-    ``physics.kernels.lattice_gradient_factor``; 1 = none): one constant for all
-    pairs, so the pair terms stay antisymmetric and conservation is unchanged.
-
-    ``delta_hc`` = delta h c0 [m^2/s] switches on the density diffusion of
-    delta-SPH (Molteni & Colagrossi 2009), added to the continuity equation:
-
-        drho_i += 2 delta h c0 sum_j (rho_j - rho_i) (-F) r^2/(r^2 + eps h^2) m_j/rho_j
-
-    which damps the acoustic noise that otherwise grows into tensile
-    instability at high resolution (sphmpi.sph.delta).
-
-    ``free_slip_kind`` (the particle kinds, or None) makes the wall free-slip
-    (sph.wall = "adami", numerics.wall): in pairs with a WALL particle the
-    Monaghan term sees only the wall-normal (+y) relative velocity, so it acts
-    on approach to the wall but not on sliding along it. The continuity
-    equation keeps the full relative velocity. Omitted (None), the branch is
-    compiled out: the other wall options run the same code as before.
-    ``continuity = False`` leaves drho at 0, ``momentum = False`` leaves ax, ay
-    untouched: the symplectic integrator (numerics.integrator) evaluates the
-    continuity equation alone at the midpoint of the step and the momentum
-    equation alone at its end. The flags are loop-invariant branches (LLVM
-    unswitches them, as the kernel code).
-
-    ``level`` (the particles' resolution levels, or None for one level) gives
-    each pair the mean smoothing length of its class t = level_i + level_j,
-    h_ij = h PAIR_CLASS_SCALE[t] (physics.kernels), with its support, viscosity
-    and diffusion constants, ``class_constants`` (``pair_class_constants`` of the
-    same arguments); ``h`` and ``support`` are those of level 0. None compiles the
-    lookup out: one level runs the same code as before levels.
-    Hot-loop choices, each measured (benchmarks/NOTES.md): the pair index k runs
-    unsigned (no negative-index wrap-around code; pair_j is unsigned too),
-    error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one
-    division per pair (in Pi_ij), and fastmath={"contract"} only (fused
-    multiply-add: round-off changes, no reassociation, no vectorisation). Listed
-    pairs beyond the support (in the skin) get f = 0 by a select; ``skip_skin``
-    also skips them with a branch, which pays where the branch is predictable (a
-    lattice) and mispredicts in the disordered liquid of a collapse: the same
-    results either way, bit for bit, so the solver picks it by timing
-    (:class:`SkinPairTuner`). The loop is bound by instruction throughput (~55
-    per pair).
-    """
+    """The pair loop of ``compute_rates`` (inlined there, with the flags constant)."""
     for i in range(n_total):
         if momentum:
             ax[i] = 0.0
@@ -264,3 +215,91 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
             ax[i] += axi
             ay[i] += ayi
         drho[i] += dri
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
+                  rho: np.ndarray, pob2: np.ndarray, cs: np.ndarray, m: np.ndarray,
+                  pair_start: np.ndarray, pair_j: np.ndarray, n_total: int,
+                  kernel_code: int, h: float, support: float, alpha: float, eps: float,
+                  ax: np.ndarray, ay: np.ndarray, drho: np.ndarray,
+                  grad_scale: float = 1.0, delta_hc: float = 0.0,
+                  free_slip_kind: np.ndarray | None = None, continuity: bool = True,
+                  momentum: bool = True, level: np.ndarray | None = None,
+                  class_constants: np.ndarray | None = None,
+                  skip_skin: bool = True) -> None:
+    """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
+
+    For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
+
+        drho_i += m_j (v_ij . x_ij) F        drho_j += m_i (v_ij . x_ij) F
+        a_i    -= m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) F x_ij     a_j += m_i (...) F x_ij
+
+    Pairs in the list farther apart than ``support`` (inside the skin) add nothing.
+    ``grad_scale`` multiplies every kernel gradient (the lattice correction of
+    ``physics.kernels.lattice_gradient_factor``; 1 = none): one constant for all
+    pairs, so the pair terms stay antisymmetric and conservation is unchanged.
+
+    ``delta_hc`` = delta h c0 [m^2/s] switches on the density diffusion of
+    delta-SPH (Molteni & Colagrossi 2009), added to the continuity equation:
+
+        drho_i += 2 delta h c0 sum_j (rho_j - rho_i) (-F) r^2/(r^2 + eps h^2) m_j/rho_j
+
+    which damps the acoustic noise that otherwise grows into tensile
+    instability at high resolution (sphmpi.sph.delta).
+
+    ``free_slip_kind`` (the particle kinds, or None) makes the wall free-slip
+    (sph.wall = "adami", numerics.wall): in pairs with a WALL particle the
+    Monaghan term sees only the wall-normal (+y) relative velocity, so it acts
+    on approach to the wall but not on sliding along it. The continuity
+    equation keeps the full relative velocity. Omitted (None), the branch is
+    compiled out: the other wall options run the same code as before.
+    ``continuity = False`` leaves drho at 0, ``momentum = False`` leaves ax, ay
+    untouched: the symplectic integrator (numerics.integrator) evaluates the
+    continuity equation alone at the midpoint of the step and the momentum
+    equation alone at its end. The flags are loop-invariant branches (LLVM
+    unswitches them, as the kernel code).
+
+    ``level`` (the particles' resolution levels, or None for one level) gives
+    each pair the mean smoothing length of its class t = level_i + level_j,
+    h_ij = h PAIR_CLASS_SCALE[t] (physics.kernels), with its support, viscosity
+    and diffusion constants, ``class_constants`` (``pair_class_constants`` of the
+    same arguments); ``h`` and ``support`` are those of level 0. None compiles the
+    lookup out: one level runs the same code as before levels.
+    Hot-loop choices, each measured (benchmarks/NOTES.md): the pair index k runs
+    unsigned (no negative-index wrap-around code; pair_j is unsigned too),
+    error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one
+    division per pair (in Pi_ij), and fastmath={"contract"} only (fused
+    multiply-add: round-off changes, no reassociation, no vectorisation). Listed
+    pairs beyond the support (in the skin) get f = 0 by a select; ``skip_skin``
+    also skips them with a branch, which pays where the branch is predictable (a
+    lattice) and mispredicts in the disordered liquid of a collapse: the same
+    results either way, bit for bit, so the solver picks it by timing
+    (:class:`SkinPairTuner`). The loop is bound by instruction throughput (~55
+    per pair).
+
+    The flags select one of three copies of the pair loop, inlined with the flags
+    as constants: a pass that reads them per pair keeps the other equation's
+    branches in its loop, and the continuity pass alone ran ~8% slower so, the
+    momentum pass ~6% (the same results bit for bit; benchmarks/NOTES.md 21).
+    """
+    if continuity and momentum:
+        _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
+                    kernel_code, h, support, alpha, eps, ax, ay, drho,
+                    grad_scale, delta_hc, free_slip_kind, True, True, level,
+                    class_constants, skip_skin)
+    elif continuity:
+        _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
+                    kernel_code, h, support, alpha, eps, ax, ay, drho,
+                    grad_scale, delta_hc, free_slip_kind, True, False, level,
+                    class_constants, skip_skin)
+    elif momentum:
+        _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
+                    kernel_code, h, support, alpha, eps, ax, ay, drho,
+                    grad_scale, delta_hc, free_slip_kind, False, True, level,
+                    class_constants, skip_skin)
+    else:
+        _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
+                    kernel_code, h, support, alpha, eps, ax, ay, drho,
+                    grad_scale, delta_hc, free_slip_kind, False, False, level,
+                    class_constants, skip_skin)
