@@ -81,6 +81,19 @@ def pack_rows(index: np.ndarray, out: np.ndarray, a0, a1, a2, a3, a4) -> None:
         out[k, 4] = a4[i]
 
 
+@njit(cache=True)
+def unpack_rows(start: int, rows: np.ndarray, a0, a1, a2, a3, a4) -> None:
+    """(a0, ..., a4)[start + k] = rows[k, :]: the inverse of ``pack_rows`` into a
+    contiguous block of ghosts."""
+    for k in range(rows.shape[0]):
+        g = start + k
+        a0[g] = rows[k, 0]
+        a1[g] = rows[k, 1]
+        a2[g] = rows[k, 2]
+        a3[g] = rows[k, 3]
+        a4[g] = rows[k, 4]
+
+
 def balanced_cuts(coord: np.ndarray, size: int, work: np.ndarray | None = None) -> np.ndarray:
     """Cuts (size+1,) putting the same total ``work`` (one value >= 0 per ``coord``;
     None: unit work, the same number of particles) in each slab: cut r lies half-way
@@ -350,16 +363,27 @@ class SlabDomain:
         self._mirror_lists.append((src, n, flip_x))
 
     def exchange_ghosts(self, ps: ParticleSet) -> None:
-        """Refresh ghost positions, predicted velocities and densities (every step)."""
+        """Refresh ghost positions, predicted velocities and densities (every step).
+
+        Both directions at once (non-blocking, one wait): done one after the other,
+        the two Sendrecv of a rank with two neighbours cost two latencies, and each
+        of a slab's faces waits for the other's (~35 us a call at R0/dL 40, TTS
+        scene, benchmarks/NOTES.md 21)."""
         t0 = MPI.Wtime()
         arrays = [getattr(ps, f) for f in GHOST_STEP_FLOATS]
         pairs = ((self.right, self.left), (self.left, self.right))
-        for idx, sbuf, rbuf, sl, (dest, src) in zip(self._send_idx, self._send_buf,
-                                                    self._recv_buf, self._recv_slices, pairs):
-            pack_rows(idx, sbuf, *arrays)
-            self.comm.Sendrecv(sbuf, dest=dest, recvbuf=rbuf, source=src)
-            for k, a in enumerate(arrays):
-                a[sl] = rbuf[:, k]
+        # a face without a neighbour (PROC_NULL) is skipped: no call for nothing
+        requests = [self.comm.Irecv(rbuf, source=src, tag=d)
+                    for d, (rbuf, (_, src)) in enumerate(zip(self._recv_buf, pairs))
+                    if src != MPI.PROC_NULL]
+        for d, (idx, sbuf, (dest, _)) in enumerate(zip(self._send_idx, self._send_buf, pairs)):
+            if dest != MPI.PROC_NULL:
+                pack_rows(idx, sbuf, *arrays)
+                requests.append(self.comm.Isend(sbuf, dest=dest, tag=d))
+        MPI.Request.Waitall(requests)
+        for rbuf, sl, (_, src) in zip(self._recv_buf, self._recv_slices, pairs):
+            if src != MPI.PROC_NULL:
+                unpack_rows(sl.start, rbuf, *arrays)
         for src, start, flip_x in self._mirror_lists:
             refresh_mirrors(src, start, flip_x, *arrays)
         self.comm_seconds += MPI.Wtime() - t0
