@@ -15,7 +15,8 @@ At every neighbour-list rebuild (all ranks together):
    ``rebalance_threshold``, new cuts from the weighted quantiles of all
    coordinates;
 2. migration: each owned particle that left its rank's slab goes to the rank
-   whose slab holds it (``Alltoallv`` of numpy buffers; any distance, so
+   whose slab holds it (an ``Alltoall`` of the counts, then point-to-point
+   messages between the ranks that have something to send; any distance, so
    re-balancing is the same operation with new cuts);
 3. halo: each rank sends to its left and right neighbour its owned particles
    within ``halo_width`` = support + skin of the shared face. With the Verlet
@@ -233,24 +234,11 @@ class SlabDomain:
         recv_counts = np.empty(self.size, dtype=np.int64)
         self.comm.Alltoall(counts, recv_counts)
         n_in = int(recv_counts.sum())
-        fsend = np.empty((len(order), len(MIGRATE_FLOATS)))
-        for k, f in enumerate(MIGRATE_FLOATS):
-            fsend[:, k] = getattr(ps, f)[order]
-        isend = np.empty((len(order), len(INT_FIELDS)), dtype=np.int64)
-        for k, f in enumerate(INT_FIELDS):
-            isend[:, k] = getattr(ps, f)[order]
-        frecv = np.empty((n_in, len(MIGRATE_FLOATS)))
-        irecv = np.empty((n_in, len(INT_FIELDS)), dtype=np.int64)
-        for send, recv, width in ((fsend, frecv, len(MIGRATE_FLOATS)),
-                                  (isend, irecv, len(INT_FIELDS))):
-            sc, rc = counts * width, recv_counts * width
-            sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
-            rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
-            self.comm.Alltoallv([send, (sc, sd)], [recv, (rc, rd)])
         if len(leave) == 0 and n_in == 0:  # the common case between re-balances
             ps.drop_ghosts()
             self.comm_seconds += MPI.Wtime() - t0
             return
+        frecv, irecv = self._exchange_leavers(ps, order, counts, recv_counts)
         keep = slice(0, nl) if len(leave) == 0 else np.nonzero(stays)[0]
         floats = {f: np.concatenate([getattr(ps, f)[keep], frecv[:, k]])
                   for k, f in enumerate(MIGRATE_FLOATS)}
@@ -258,6 +246,37 @@ class SlabDomain:
                 for k, f in enumerate(INT_FIELDS)}
         ps.set_arrays(floats, ints, nl - len(leave) + n_in)
         self.comm_seconds += MPI.Wtime() - t0
+
+    def _exchange_leavers(self, ps: ParticleSet, order: np.ndarray, counts: np.ndarray,
+                          recv_counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Send the owned rows ``order`` (sorted by destination; ``counts`` per rank)
+        and receive ``recv_counts`` rows per rank: (floats (n_in, MIGRATE_FLOATS),
+        ints (n_in, INT_FIELDS)), the arrivals in rank order. Only ranks with rows
+        to exchange take part: a collective (Alltoallv) would be two more points
+        where every rank waits for the slowest, at every rebuild, mostly for nothing
+        (benchmarks/NOTES.md 21)."""
+        fsend = np.empty((len(order), len(MIGRATE_FLOATS)))
+        for k, f in enumerate(MIGRATE_FLOATS):
+            fsend[:, k] = getattr(ps, f)[order]
+        isend = np.empty((len(order), len(INT_FIELDS)), dtype=np.int64)
+        for k, f in enumerate(INT_FIELDS):
+            isend[:, k] = getattr(ps, f)[order]
+        frecv = np.empty((int(recv_counts.sum()), len(MIGRATE_FLOATS)))
+        irecv = np.empty((len(frecv), len(INT_FIELDS)), dtype=np.int64)
+        send_at = np.concatenate([[0], np.cumsum(counts)])
+        recv_at = np.concatenate([[0], np.cumsum(recv_counts)])
+        requests = []
+        for r in range(self.size):
+            if recv_counts[r]:
+                rows = slice(recv_at[r], recv_at[r + 1])
+                requests += [self.comm.Irecv(frecv[rows], source=r, tag=0),
+                             self.comm.Irecv(irecv[rows], source=r, tag=1)]
+            if counts[r]:
+                rows = slice(send_at[r], send_at[r + 1])
+                requests += [self.comm.Isend(fsend[rows], dest=r, tag=0),
+                             self.comm.Isend(isend[rows], dest=r, tag=1)]
+        MPI.Request.Waitall(requests)
+        return frecv, irecv
 
     def rebalance_if_needed(self, ps: ParticleSet, work: np.ndarray | None = None) -> bool:
         """New cuts if the work of the busiest rank exceeds the mean by more than
