@@ -24,8 +24,8 @@ At every neighbour-list rebuild (all ranks together):
    the support had been closer than support + skin at the rebuild.
 
 Between rebuilds, ``exchange_ghosts`` sends only what changes on a ghost
-(position, predicted velocity and density) along the same lists: one
-``Sendrecv`` per neighbour per direction, sizes fixed at the rebuild.
+(position, predicted velocity and density) along the same lists: one message
+to and one from each neighbour, both faces at once, sizes fixed at the rebuild.
 Slabs must be at least ``halo_width`` wide, so ghosts only come from the two
 neighbours.
 
@@ -342,28 +342,49 @@ class SlabDomain:
         to_right = np.nonzero(coord >= hi - self.halo_width)[0] if np.isfinite(hi) else none
         to_left = np.nonzero(coord < lo + self.halo_width)[0] if np.isfinite(lo) else none
         self._send_idx = [to_right, to_left]
-        pairs = ((self.right, self.left), (self.left, self.right))
-        blocks_f, blocks_i = [], []
+        # both faces at once, in two rounds (the counts, then the rows): two points
+        # where a rank waits for its neighbours instead of six (benchmarks/NOTES.md 21)
+        n_send = np.array([len(to_right), len(to_left)], dtype=np.int64)
+        n_recv = np.zeros(2, dtype=np.int64)
+        self._wait_both_faces([n_recv[d:d + 1] for d in range(2)],
+                              [n_send[d:d + 1] for d in range(2)])
+        blocks_f = [np.empty((n, len(GHOST_FLOATS))) for n in n_recv]
+        blocks_i = [np.empty((n, len(INT_FIELDS)), dtype=np.int64) for n in n_recv]
+        sends_f = [np.ascontiguousarray(np.stack([getattr(ps, f)[idx] for f in GHOST_FLOATS], 1))
+                   for idx in self._send_idx]
+        sends_i = [np.ascontiguousarray(np.stack([getattr(ps, f)[idx].astype(np.int64)
+                                                  for f in INT_FIELDS], 1))
+                   for idx in self._send_idx]
+        self._wait_both_faces(blocks_f + blocks_i, sends_f + sends_i)
         offset = nl
-        for idx, (dest, src) in zip(self._send_idx, pairs):
-            n_recv = self.comm.sendrecv(len(idx), dest=dest, source=src)
-            n_recv = 0 if n_recv is None else int(n_recv)
-            fs = np.ascontiguousarray(np.stack([getattr(ps, f)[idx] for f in GHOST_FLOATS], 1))
-            fr = np.empty((n_recv, len(GHOST_FLOATS)))
-            self.comm.Sendrecv(fs, dest=dest, recvbuf=fr, source=src)
-            is_ = np.ascontiguousarray(np.stack([getattr(ps, f)[idx].astype(np.int64)
-                                                 for f in INT_FIELDS], 1))
-            ir = np.empty((n_recv, len(INT_FIELDS)), dtype=np.int64)
-            self.comm.Sendrecv(is_, dest=dest, recvbuf=ir, source=src)
-            blocks_f.append(fr)
-            blocks_i.append(ir)
-            self._recv_slices.append(slice(offset, offset + n_recv))
-            offset += n_recv
+        for idx, n_in in zip(self._send_idx, n_recv):
+            self._recv_slices.append(slice(offset, offset + int(n_in)))
+            offset += int(n_in)
             self._send_buf.append(np.empty((len(idx), len(GHOST_STEP_FLOATS))))
-            self._recv_buf.append(np.empty((n_recv, len(GHOST_STEP_FLOATS))))
+            self._recv_buf.append(np.empty((int(n_in), len(GHOST_STEP_FLOATS))))
         fr, ir = np.concatenate(blocks_f), np.concatenate(blocks_i)
         return ({f: fr[:, k] for k, f in enumerate(GHOST_FLOATS)},
                 {f: ir[:, k] for k, f in enumerate(INT_FIELDS)})
+
+    @property
+    def _faces(self) -> tuple[tuple[int, int], tuple[int, int]]:
+        """(dest, src) of face 0 (send right, receive from the left) and face 1 (send
+        left, receive from the right); PROC_NULL where a slab has no neighbour."""
+        return (self.right, self.left), (self.left, self.right)
+
+    def _wait_both_faces(self, recv: list[np.ndarray], send: list[np.ndarray]) -> None:
+        """Receive recv[k] from, and send send[k] to, the neighbours of face k % 2
+        (``_faces``), all at once; a face without a neighbour (PROC_NULL) is skipped.
+        Message k has tag k."""
+        faces = self._faces
+        requests = []
+        for k, (rbuf, sbuf) in enumerate(zip(recv, send)):
+            dest, src = faces[k % 2]
+            if src != MPI.PROC_NULL:
+                requests.append(self.comm.Irecv(rbuf, source=src, tag=k))
+            if dest != MPI.PROC_NULL:
+                requests.append(self.comm.Isend(sbuf, dest=dest, tag=k))
+        MPI.Request.Waitall(requests)
 
     def _add_mirror_rows(self, held_f: dict[str, np.ndarray], held_i: dict[str, np.ndarray],
                          axis: str) -> None:
@@ -390,17 +411,12 @@ class SlabDomain:
         scene, benchmarks/NOTES.md 21)."""
         t0 = MPI.Wtime()
         arrays = [getattr(ps, f) for f in GHOST_STEP_FLOATS]
-        pairs = ((self.right, self.left), (self.left, self.right))
-        # a face without a neighbour (PROC_NULL) is skipped: no call for nothing
-        requests = [self.comm.Irecv(rbuf, source=src, tag=d)
-                    for d, (rbuf, (_, src)) in enumerate(zip(self._recv_buf, pairs))
-                    if src != MPI.PROC_NULL]
-        for d, (idx, sbuf, (dest, _)) in enumerate(zip(self._send_idx, self._send_buf, pairs)):
+        faces = self._faces
+        for idx, sbuf, (dest, _) in zip(self._send_idx, self._send_buf, faces):
             if dest != MPI.PROC_NULL:
                 pack_rows(idx, sbuf, *arrays)
-                requests.append(self.comm.Isend(sbuf, dest=dest, tag=d))
-        MPI.Request.Waitall(requests)
-        for rbuf, sl, (_, src) in zip(self._recv_buf, self._recv_slices, pairs):
+        self._wait_both_faces(self._recv_buf, self._send_buf)
+        for rbuf, sl, (_, src) in zip(self._recv_buf, self._recv_slices, faces):
             if src != MPI.PROC_NULL:
                 unpack_rows(sl.start, rbuf, *arrays)
         for src, start, flip_x in self._mirror_lists:
@@ -423,11 +439,10 @@ class SlabDomain:
         """Copy the scalar field ``name`` (e.g. "rho" for diagnostics) onto the ghosts."""
         t0 = MPI.Wtime()
         a = getattr(ps, name)
-        pairs = ((self.right, self.left), (self.left, self.right))
-        for idx, sl, (dest, src) in zip(self._send_idx, self._recv_slices, pairs):
-            recv = np.empty(sl.stop - sl.start)
-            self.comm.Sendrecv(np.ascontiguousarray(a[idx]), dest=dest, recvbuf=recv, source=src)
-            a[sl] = recv
+        recv = [np.empty(sl.stop - sl.start) for sl in self._recv_slices]
+        self._wait_both_faces(recv, [np.ascontiguousarray(a[idx]) for idx in self._send_idx])
+        for sl, r in zip(self._recv_slices, recv):
+            a[sl] = r
         for src, start, _ in self._mirror_lists:
             a[start:start + len(src)] = a[src]
         self.comm_seconds += MPI.Wtime() - t0
