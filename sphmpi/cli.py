@@ -263,7 +263,10 @@ def main(argv: list[str] | None = None) -> int:
 
     args = _parser().parse_args(argv)
     if args.command in ("run", "validate"):
+        from sphmpi.numerics.jit_startup import start_numba
+
         ensure_mpi()
+        start_numba()
     log = get_logger()
     commands = {"run": cmd_run, "validate": cmd_validate, "campaign": cmd_campaign}
     try:
