@@ -257,8 +257,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     ``continuity = False`` leaves drho at 0, ``momentum = False`` leaves ax, ay
     untouched: the symplectic integrator (numerics.integrator) evaluates the
     continuity equation alone at the midpoint of the step and the momentum
-    equation alone at its end. The flags are loop-invariant branches (LLVM
-    unswitches them, as the kernel code).
+    equation alone at its end. Each combination of the two flags runs its own
+    copy of the pair loop (below), so neither is read per pair.
 
     ``level`` (the particles' resolution levels, or None for one level) gives
     each pair the mean smoothing length of its class t = level_i + level_j,
@@ -278,10 +278,11 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     (:class:`SkinPairTuner`). The loop is bound by instruction throughput (~55
     per pair).
 
-    The flags select one of three copies of the pair loop, inlined with the flags
-    as constants: a pass that reads them per pair keeps the other equation's
-    branches in its loop, and the continuity pass alone ran ~8% slower so, the
-    momentum pass ~6% (the same results bit for bit; benchmarks/NOTES.md 21).
+    The flags select one of four copies of the pair loop (``_pair_rates``, inlined
+    with the flags as constants). One loop that read them per pair kept the other
+    equation's branches in it: on a mid-collapse state the continuity pass took
+    563 us there against 519 us in its own copy, the momentum pass 754 against 708
+    us, for the same results bit for bit (benchmarks/NOTES.md 21).
     """
     if continuity and momentum:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,

@@ -405,10 +405,10 @@ class SlabDomain:
     def exchange_ghosts(self, ps: ParticleSet) -> None:
         """Refresh ghost positions, predicted velocities and densities (every step).
 
-        Both directions at once (non-blocking, one wait): done one after the other,
-        the two Sendrecv of a rank with two neighbours cost two latencies, and each
-        of a slab's faces waits for the other's (~35 us a call at R0/dL 40, TTS
-        scene, benchmarks/NOTES.md 21)."""
+        Both faces at once (non-blocking, one wait): one Sendrecv after the other,
+        a rank with two neighbours pays two latencies, and each face waits for the
+        other. TTS scene at R0/dL 40, 2 ranks, isolated: 32-38 us a call that way,
+        17-22 us this way (benchmarks/NOTES.md 21)."""
         t0 = MPI.Wtime()
         arrays = [getattr(ps, f) for f in GHOST_STEP_FLOATS]
         faces = self._faces
