@@ -289,9 +289,11 @@ class SlabDomain:
             return False
         nl = ps.n_local
         w = np.ones(nl) if work is None else np.ascontiguousarray(work[:nl], dtype=np.float64)
-        totals = self.comm.allgather(float(w.sum()))
-        mean = sum(totals) / self.size
-        if mean <= 0 or max(totals) / mean - 1.0 <= self.rebalance_threshold:
+        # a buffer Allgather: the pickled allgather of one float took ~50 us a rebuild
+        totals = np.empty(self.size)
+        self.comm.Allgather(np.array([w.sum()]), totals)
+        mean = float(sum(totals.tolist())) / self.size
+        if mean <= 0 or max(totals.tolist()) / mean - 1.0 <= self.rebalance_threshold:
             return False
         coords = np.concatenate(self.comm.allgather(self._coord(ps)[:nl]))
         self.cuts = balanced_cuts(coords, self.size, np.concatenate(self.comm.allgather(w)))
