@@ -278,8 +278,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     (:class:`SkinPairTuner`). The loop is bound by instruction throughput (~55
     per pair).
 
-    The flags select one of four copies of the pair loop (``_pair_rates``, inlined
-    with the flags as constants). One loop that read them per pair kept the other
+    The flags select one of three copies of the pair loop (``_pair_rates``, inlined
+    with the flags as constants; neither flag only zeroes drho). One loop that read them per pair kept the other
     equation's branches in it: on a mid-collapse state the continuity pass took
     563 us there against 519 us in its own copy, the momentum pass 754 against 708
     us, for the same results bit for bit (benchmarks/NOTES.md 21).
@@ -299,8 +299,6 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
                     grad_scale, delta_hc, free_slip_kind, False, True, level,
                     class_constants, skip_skin)
-    else:
-        _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
-                    kernel_code, h, support, alpha, eps, ax, ay, drho,
-                    grad_scale, delta_hc, free_slip_kind, False, False, level,
-                    class_constants, skip_skin)
+    else:  # neither equation: what the loop would do, without a fourth copy of it
+        for i in range(n_total):
+            drho[i] = 0.0
