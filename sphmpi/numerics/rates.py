@@ -257,8 +257,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     ``continuity = False`` leaves drho at 0, ``momentum = False`` leaves ax, ay
     untouched: the symplectic integrator (numerics.integrator) evaluates the
     continuity equation alone at the midpoint of the step and the momentum
-    equation alone at its end. Each combination of the two flags runs its own
-    copy of the pair loop (below), so neither is read per pair.
+    equation alone at its end. Each of the three that compute something runs its
+    own copy of the pair loop (below), so no flag is read per pair.
 
     ``level`` (the particles' resolution levels, or None for one level) gives
     each pair the mean smoothing length of its class t = level_i + level_j,
@@ -279,10 +279,11 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     per pair).
 
     The flags select one of three copies of the pair loop (``_pair_rates``, inlined
-    with the flags as constants; neither flag only zeroes drho). One loop that read them per pair kept the other
-    equation's branches in it: on a mid-collapse state the continuity pass took
-    563 us there against 519 us in its own copy, the momentum pass 754 against 708
-    us, for the same results bit for bit (benchmarks/NOTES.md 21).
+    with the flags as constants; neither flag only zeroes drho). One loop that read
+    them per pair kept the other equation's branches in it: on a mid-collapse state
+    the continuity pass took 563 us there against 519 us in its own copy, the
+    momentum pass 754 against 708 us, for the same results bit for bit
+    (benchmarks/NOTES.md 21).
     """
     if continuity and momentum:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,

@@ -292,8 +292,8 @@ class SlabDomain:
         # a buffer Allgather: the pickled allgather of one float took ~50 us a rebuild
         totals = np.empty(self.size)
         self.comm.Allgather(np.array([w.sum()]), totals)
-        mean = float(sum(totals.tolist())) / self.size
-        if mean <= 0 or max(totals.tolist()) / mean - 1.0 <= self.rebalance_threshold:
+        mean = float(totals.mean())
+        if mean <= 0 or float(totals.max()) / mean - 1.0 <= self.rebalance_threshold:
             return False
         coords = np.concatenate(self.comm.allgather(self._coord(ps)[:nl]))
         self.cuts = balanced_cuts(coords, self.size, np.concatenate(self.comm.allgather(w)))
