@@ -150,6 +150,7 @@ def run_scene(cfg: Config, log: Any, checkpoint: Any = None) -> tuple[dict, Any]
 
     summary = sim.run(progress=_progress(log),
                       snapshot=snapshot if cfg.output.snapshot_every else None)
+    sim.domain.close()
     if writer:
         writer.close()
     summary["config"] = cfg.to_dict()

@@ -200,6 +200,11 @@ class Simulation:
         self.ring_inner_radius = math.inf
         #: scratch [m] for the end-of-step positions (_end_of_step_positions)
         self._end_x, self._end_y = np.empty(0), np.empty(0)
+        #: the per-step reductions' own buffers (SlabDomain.reduce_in_place): the stale
+        #: flags (now, at the step's end), the CFL limits and ring radius (vmax, amax,
+        #: -r), the far-field fit's sums (num, den)
+        self._step_flags, self._step_limits, self._step_sums = (np.zeros(2), np.zeros(3),
+                                                                np.zeros(2))
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init, self.geo.refined)
@@ -347,7 +352,9 @@ class Simulation:
                       if adaptive else (0.0, 0.0))
         if adaptive or ring:
             r = ring_inner_radius(ps.x, ps.y, ps.kind, ps.n_local) if ring else math.inf
-            vmax, amax, minus_r = self.domain.max(np.array([vmax, amax, -r]))
+            limits = self._step_limits
+            limits[0], limits[1], limits[2] = vmax, amax, -r
+            vmax, amax, minus_r = self.domain.reduce_in_place(limits, MPI.MAX)
             self.ring_inner_radius = -minus_r
         if not adaptive:
             return float(t.dt)
@@ -437,7 +444,9 @@ class Simulation:
         if lookahead_dt is not None and not stale:
             stale_at_end = list_is_stale(ps, self.nlist, skin,
                                          *self._end_of_step_positions(lookahead_dt))
-        stale, stale_at_end = self.domain.max(np.array([stale, stale_at_end], float))
+        flags = self._step_flags
+        flags[0], flags[1] = stale, stale_at_end
+        stale, stale_at_end = self.domain.reduce_in_place(flags, MPI.MAX)
         if stale:
             self.nlist = self._rebuild()
             self.state.n_rebuilds += 1
@@ -467,7 +476,9 @@ class Simulation:
         r_out = min(self.ring_inner_radius, geo.liquid_radius)  # from _reduce_step_end
         num, den = sink_fit_sums(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local,
                                  r_out - geo.max_support, r_out, geo.image_y, geo.has_wall)
-        num, den = self.domain.sum(np.array([num, den]))
+        sums = self._step_sums
+        sums[0], sums[1] = num, den
+        num, den = self.domain.reduce_in_place(sums, MPI.SUM)
         q = num / den if den > 0 else 0.0
         set_farfield_velocity(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local, q,
                               geo.image_y, geo.has_wall)

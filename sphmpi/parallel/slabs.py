@@ -38,6 +38,8 @@ order in the arrays: owned | neighbour ghosts | x-mirrors | y-mirrors.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 from mpi4py import MPI
 from numba import njit
@@ -45,6 +47,15 @@ from numba import njit
 from sphmpi.config import ConfigError
 from sphmpi.scene.particles import (GHOST_FLOATS, GHOST_STEP_FLOATS, INT_FIELDS,
                                     MIGRATE_FLOATS, ParticleSet)
+
+
+def _free_requests(requests: list[MPI.Prequest]) -> None:
+    """Free persistent requests and empty the list (MPI must still be running: MPICH
+    warns at MPI_Finalize of every one left)."""
+    if not MPI.Is_finalized():
+        for request in requests:
+            request.Free()
+    requests.clear()
 
 
 class DecompositionError(ConfigError):
@@ -155,6 +166,10 @@ class SlabDomain:
         self._send_idx: list[np.ndarray] = []
         self._send_buf: list[np.ndarray] = []
         self._recv_buf: list[np.ndarray] = []
+        #: persistent requests of the per-step refresh over _recv_buf, _send_buf (made
+        #: at each rebuild, freed at the next and when the domain goes)
+        self._step_requests: list[MPI.Prequest] = []
+        self._free_at_exit = weakref.finalize(self, _free_requests, self._step_requests)
         self._recv_slices: list[slice] = []
         self.mirrors = mirrors
         self._mirror_lists: list[tuple[np.ndarray, int, bool]] = []
@@ -166,13 +181,20 @@ class SlabDomain:
 
     # -- reductions -----------------------------------------------------------
     def _reduce(self, values: np.ndarray | float, op: MPI.Op) -> np.ndarray | float:
-        """Element-wise reduction over ranks with buffer-based Allreduce."""
+        """Element-wise reduction over ranks of a copy of ``values``."""
         if self.size == 1:
             return values
-        buf = np.ascontiguousarray(values, dtype=np.float64)  # at least 1-d
-        out = np.empty_like(buf)
-        self.comm.Allreduce(buf, out, op=op)
-        return float(out[0]) if np.ndim(values) == 0 else out
+        buf = self.reduce_in_place(np.array(values, dtype=np.float64, ndmin=1), op)
+        return float(buf[0]) if np.ndim(values) == 0 else buf
+
+    def reduce_in_place(self, buf: np.ndarray, op: MPI.Op) -> np.ndarray:
+        """Element-wise reduction (MPI.MAX, MPI.SUM, ...) over ranks of the contiguous
+        float64 array ``buf``, written into it and returned. Allocates nothing: the
+        per-step reductions use it on buffers of their own, where a cold call costs
+        ~15 us against ~22 us with two new arrays (benchmarks/NOTES.md 22)."""
+        if self.size > 1:
+            self.comm.Allreduce(MPI.IN_PLACE, buf, op=op)
+        return buf
 
     def sum(self, values: np.ndarray | float) -> np.ndarray | float:
         """Sum over ranks (scalars or arrays, element-wise)."""
@@ -333,6 +355,7 @@ class SlabDomain:
         neighbour beyond it; returns the rows received (GHOST_FLOATS and INT_FIELDS,
         left neighbour's first), and sets up the per-step exchange lists."""
         self._send_idx, self._send_buf, self._recv_buf, self._recv_slices = [], [], [], []
+        _free_requests(self._step_requests)
         if self.size == 1:
             return ({f: np.empty(0) for f in GHOST_FLOATS},
                     {f: np.empty(0, np.int64) for f in INT_FIELDS})
@@ -364,9 +387,18 @@ class SlabDomain:
             offset += int(n_in)
             self._send_buf.append(np.empty((len(idx), len(GHOST_STEP_FLOATS))))
             self._recv_buf.append(np.empty((int(n_in), len(GHOST_STEP_FLOATS))))
+        _free_requests(self._step_requests)
+        self._step_requests.extend(self._requests(self._recv_buf, self._send_buf,
+                                                  persistent=True))
         fr, ir = np.concatenate(blocks_f), np.concatenate(blocks_i)
         return ({f: fr[:, k] for k, f in enumerate(GHOST_FLOATS)},
                 {f: ir[:, k] for k, f in enumerate(INT_FIELDS)})
+
+    def close(self) -> None:
+        """Free the persistent requests of the ghost refresh (call when the run is
+        over: ``sphmpi run`` finalises MPI itself; otherwise this happens when the
+        domain is collected or at exit)."""
+        self._free_at_exit()
 
     @property
     def _faces(self) -> tuple[tuple[int, int], tuple[int, int]]:
@@ -374,19 +406,28 @@ class SlabDomain:
         left, receive from the right); PROC_NULL where a slab has no neighbour."""
         return (self.right, self.left), (self.left, self.right)
 
-    def _wait_both_faces(self, recv: list[np.ndarray], send: list[np.ndarray]) -> None:
-        """Receive recv[k] from, and send send[k] to, the neighbours of face k % 2
-        (``_faces``), all at once; a face without a neighbour (PROC_NULL) is skipped.
-        Message k has tag k."""
-        faces = self._faces
+    def _requests(self, recv: list[np.ndarray], send: list[np.ndarray], persistent: bool
+                  ) -> list[MPI.Request]:
+        """Requests to receive recv[k] from, and send send[k] to, the neighbours of face
+        k % 2 (``_faces``); none for a face without a neighbour (PROC_NULL). Message k
+        has tag k. Started (Irecv, Isend) or, if ``persistent``, to be started
+        (Recv_init, Send_init)."""
+        comm, faces = self.comm, self._faces
+        receive, send_to = (comm.Recv_init, comm.Send_init) if persistent else \
+            (comm.Irecv, comm.Isend)
         requests = []
         for k, (rbuf, sbuf) in enumerate(zip(recv, send)):
             dest, src = faces[k % 2]
             if src != MPI.PROC_NULL:
-                requests.append(self.comm.Irecv(rbuf, source=src, tag=k))
+                requests.append(receive(rbuf, source=src, tag=k))
             if dest != MPI.PROC_NULL:
-                requests.append(self.comm.Isend(sbuf, dest=dest, tag=k))
-        MPI.Request.Waitall(requests)
+                requests.append(send_to(sbuf, dest=dest, tag=k))
+        return requests
+
+    def _wait_both_faces(self, recv: list[np.ndarray], send: list[np.ndarray]) -> None:
+        """Exchange recv[k], send[k] with the neighbours of face k % 2 (``_requests``),
+        all at once."""
+        MPI.Request.Waitall(self._requests(recv, send, persistent=False))
 
     def _add_mirror_rows(self, held_f: dict[str, np.ndarray], held_i: dict[str, np.ndarray],
                          axis: str) -> None:
@@ -407,17 +448,23 @@ class SlabDomain:
     def exchange_ghosts(self, ps: ParticleSet) -> None:
         """Refresh ghost positions, predicted velocities and densities (every step).
 
-        Both faces at once (non-blocking, one wait): one Sendrecv after the other,
-        a rank with two neighbours pays two latencies, and each face waits for the
-        other. TTS scene at R0/dL 40, 2 ranks, isolated: 32-38 us a call that way,
-        17-22 us this way (benchmarks/NOTES.md 21)."""
+        Both faces at once, with the persistent requests made at the rebuild (one
+        Startall, one wait). In a run the caches are cold when the refresh comes (the
+        pair pass has streamed through them), and there Python and MPI cost far more
+        than in a loop of their own: one Sendrecv after the other 32-38 us a call,
+        Irecv/Isend and one wait 17-22 us, and persistent requests save ~9 us more
+        of a cold call (benchmarks/NOTES.md 21, 22)."""
+        if not self._step_requests and not self._mirror_lists:
+            return  # one rank, no symmetry plane: nothing to refresh
         t0 = MPI.Wtime()
         arrays = [getattr(ps, f) for f in GHOST_STEP_FLOATS]
         faces = self._faces
         for idx, sbuf, (dest, _) in zip(self._send_idx, self._send_buf, faces):
             if dest != MPI.PROC_NULL:
                 pack_rows(idx, sbuf, *arrays)
-        self._wait_both_faces(self._recv_buf, self._send_buf)
+        if self._step_requests:
+            MPI.Prequest.Startall(self._step_requests)
+            MPI.Request.Waitall(self._step_requests)
         for rbuf, sl, (_, src) in zip(self._recv_buf, self._recv_slices, faces):
             if src != MPI.PROC_NULL:
                 unpack_rows(sl.start, rbuf, *arrays)
