@@ -827,6 +827,9 @@ class Simulation:
             **res,
             "peak_wall_pressure": peak,
             "peak_wall_pressure_time": st.peak_wall_pressure_time,
+            # the last time the probe was loud (time.decay_fraction): a run that goes
+            # unstable later had its collapse's loads behind it (campaign.results)
+            "last_loud_time": st.last_loud_time,
             "rayleigh_plesset_collapse_time": self.t_rp,
             "n_particles": self.n_particles,
             "n_liquid": self.n_liquid,

@@ -27,7 +27,7 @@ import xarray as xr
 
 from sphmpi.campaign import check_case, load_campaign, main, parse_campaign
 from sphmpi.campaign.cube import aggregate, characteristic_pressure
-from sphmpi.campaign.results import instability_reason
+from sphmpi.campaign.results import collapse_measured, instability_reason
 from sphmpi.campaign.runner import CampaignLock
 from sphmpi.config import TimeConfig, build_config, load_config
 
@@ -362,6 +362,75 @@ def test_instability_reason_from_summary() -> None:
     assert instability_reason({"status": "unstable"}) == ""  # an older solver: no entry
     assert instability_reason({"instability": None}) == ""
     assert instability_reason(None) == ""
+
+
+def _unstable_summary(t_c: float | None, last_loud: float | None, t_u: float) -> dict:
+    return {"status": "unstable", "collapse_time": t_c, "last_loud_time": last_loud,
+            "instability": {"reason": "density_bounds", "time": t_u}}
+
+
+def test_collapse_measured_only_when_the_instability_came_after_the_loads() -> None:
+    assert collapse_measured(_unstable_summary(2.0e-6, 2.1e-6, 2.5e-6))
+    # between the collapse and the end of the loud interval: the peak may be the blow-up's
+    assert not collapse_measured(_unstable_summary(2.0e-6, 2.1e-6, 2.05e-6))
+    assert not collapse_measured(_unstable_summary(None, 1.0e-6, 2.5e-6))  # no collapse
+    assert not collapse_measured(_unstable_summary(2.0e-6, None, 2.5e-6))  # older solver
+    done = _unstable_summary(2.0e-6, 2.1e-6, 2.5e-6) | {"status": "done"}
+    assert not collapse_measured(done) and not collapse_measured(None)
+
+
+def _write_synthetic_case(case_dir: Path, case, summary: dict) -> None:
+    """summary.json and timeseries.nc of ``case`` as the solver writes them."""
+    from sphmpi.io import write_summary, write_timeseries
+
+    t = np.linspace(0.0, 3e-6, 50)
+    r_eq = np.linspace(case.config.scene.cavity_radius, 0.0, 50)
+    series = {"time": t, "equivalent_radius": r_eq, "void_area": math.pi * r_eq**2,
+              "wall_probe_pressure": np.full_like(t, case.p_inf),
+              "jet_speed": np.zeros_like(t)}
+    case_dir.mkdir(parents=True)
+    write_timeseries(case_dir / "timeseries.nc", series, case.config.to_dict(), {})
+    write_summary(case_dir / "summary.json", {
+        "peak_wall_pressure": 3e8, "peak_wall_pressure_time": 2.02e-6, "max_jet_speed": 250.0,
+        "rayleigh_plesset_collapse_time": 1.9e-6, "n_particles": 1000, "n_steps": 500,
+        "wall_seconds": 2.0, "ranks": case.ranks, "message": "", "config": case.config.to_dict(),
+        **summary})
+
+
+def test_cube_keeps_an_unstable_run_that_measured_its_collapse(tmp_path: Path) -> None:
+    # gamma 1.0 goes unstable in the rebound (kept, status unstable); gamma 1.2 goes
+    # unstable before its loads are over (NaN); the reference is done
+    from sphmpi.study.accuracy import accuracy_dataset
+
+    text = SMALL.format(name="late", standoffs="1.0, 1.2", extra="")
+    (tmp_path / "campaign.toml").write_text(text)
+    camp = parse_campaign(text, str(tmp_path / "campaign.toml"))
+    for case in camp.cases:
+        if case.reference:
+            summary = {"status": "done", "collapse_time": 1.95e-6, "last_loud_time": 2.0e-6}
+        elif case.standoff == 1.0:
+            summary = _unstable_summary(2.1e-6, 2.15e-6, 2.6e-6)
+        else:
+            summary = _unstable_summary(2.2e-6, 2.3e-6, 2.25e-6)
+        _write_synthetic_case(tmp_path / "cases" / case.dirname, case, summary)
+    _, cube = aggregate(tmp_path, campaign=camp)
+    late, early = (cube.sel(variant="default", p_inf=5e7, resolution=10, standoff=g)
+                   for g in (1.0, 1.2))
+    assert late["status"].item() == early["status"].item() == "unstable"
+    assert late["instability_time"].item() == pytest.approx(2.6e-6)
+    assert early["instability_time"].item() == pytest.approx(2.25e-6)
+    assert late["collapse_time"].item() == pytest.approx(2.1e-6)
+    assert late["peak_wall_pressure"].item() == pytest.approx(3e8)
+    assert late["collapse_time_ratio"].item() == pytest.approx(2.1 / 1.95)
+    assert np.isfinite(late["equivalent_radius_ratio"].values).any()
+    for name in ("collapse_time", "peak_wall_pressure", "max_jet_speed", "core_seconds"):
+        assert np.isnan(early[name].item()), name
+    assert np.isnan(cube["instability_time_reference"].values).all()
+    assert cube["instability_time"].attrs["units"] == "s"
+    # the accuracy study scores done runs only
+    study = accuracy_dataset(camp, tmp_path, cube)
+    assert np.isnan(study["peak_wall_pressure"].sel(standoff=1.0).values).all()
+    assert np.isnan(study["cost_core_seconds"].values).all()
 
 
 @pytest.mark.slow

@@ -49,6 +49,17 @@ history is NaN.
 Missing and failed cases have NaN in every numeric variable and their
 ``status`` says why (``missing``, ``failed``, ``incomplete``, ``unstable``,
 ``no_collapse``, ``stale``), with the details in ``status_message``.
+
+Unstable runs
+-------------
+``instability_time`` [s] is when the detector stopped an unstable run (NaN for
+the others). An unstable run that had **measured its collapse** first
+(:func:`sphmpi.campaign.results.collapse_measured`: it went unstable after its
+collapse time and after its probe pressure had last been loud) keeps its
+numbers and histories, with the status ``unstable``: its collapse time, peak
+wall pressure and jet speed are those of the collapse, the instability came
+later. Any other unstable run has NaN like a failed one. To use done runs
+only: ``cube.where(cube.status == "done")``.
 """
 
 from __future__ import annotations
@@ -66,7 +77,8 @@ from sphmpi import __version__
 from sphmpi.io import atomic_path
 from sphmpi.io.provenance import git_commit
 
-from .results import CaseCheck, check_case, instability_reason
+from .results import (CaseCheck, check_case, collapse_measured, instability_reason,
+                      instability_time)
 from .spec import Campaign, Case, CampaignError, parse_campaign
 
 __all__ = ["CUBE_FILE", "N_TIME", "aggregate", "build_cube", "characteristic_pressure",
@@ -203,6 +215,7 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
     wall_txt = {k: np.full((V, S, P, R), "", dtype=object) for k in text_keys}
     ref_txt = {k: np.full((V, P, R), "", dtype=object) for k in text_keys}
     p_c_case = np.full((V, S, P, R), np.nan)
+    t_unstable = {"wall": np.full((V, S, P, R), np.nan), "ref": np.full((V, P, R), np.nan)}
     p_c = np.full((V, P), np.nan)
     # (v, i, j, k) -> history; i = -1: the reference
     histories: dict[tuple[int, int, int, int], dict[str, np.ndarray]] = {}
@@ -229,7 +242,8 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
         txt["instability_reason"][at] = instability_reason(check.summary)
         txt["case_name"][at] = case.name
         txt["case_id"][at] = case.id
-        if not check.ok:
+        t_unstable["ref" if i < 0 else "wall"][at] = instability_time(check.summary)
+        if not (check.ok or collapse_measured(check.summary)):
             continue
         for key in _SCALARS:
             num[key][at] = _num(check.summary, key)
@@ -282,6 +296,12 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
         _attrs("1", "peak wall pressure over the characteristic pressure p_c = c0 "
                     "sqrt(rho0 P_inf)", formula=CHARACTERISTIC_PRESSURE,
                references=REFERENCES))
+    long_unstable = ("time the run went unstable (summary.json instability.time; NaN if "
+                     "it did not)")
+    data["instability_time"] = xr.Variable(dims3, t_unstable["wall"],
+                                           _attrs("s", long_unstable))
+    data["instability_time_reference"] = xr.Variable(dims2, t_unstable["ref"],
+                                                     _attrs("s", long_unstable + " (no wall)"))
     txt_long = {"status": "case status: done, missing, failed, incomplete, stale, unstable "
                           "or no_collapse",
                 "status_message": "why a case is not done (empty when done)",

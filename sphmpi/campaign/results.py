@@ -20,11 +20,20 @@ A case whose run finished with ``unstable`` or ``no_collapse`` is **settled**:
 those are verdicts on the method (the same settings give them again), not
 failures of the run, so the runner does not re-run it unless asked
 (``sphmpi campaign run --retry``).
+
+An unstable run can still have **measured its collapse** (``collapse_measured``):
+if it went unstable after its collapse time and after the last time its probe
+pressure was loud (``last_loud_time``: the excess over P_inf at least
+``time.decay_fraction`` of the peak's, the quiet the automatic end waits for),
+its collapse time, peak wall pressure and jet speed are those of the collapse,
+and the instability came later (typically in the rebound). The cube keeps them,
+with the status ``unstable`` and the ``instability_time``.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,8 +43,8 @@ from sphmpi.io import read_summary
 
 from .spec import Case
 
-__all__ = ["GOOD", "SETTLED", "CaseCheck", "RUNNER_FILE", "check_case", "instability_reason",
-           "last_error_line"]
+__all__ = ["GOOD", "SETTLED", "CaseCheck", "RUNNER_FILE", "check_case", "collapse_measured",
+           "instability_reason", "instability_time", "last_error_line"]
 
 #: the one status of a complete, valid case
 GOOD = "done"
@@ -118,6 +127,42 @@ def instability_reason(summary: dict[str, Any] | None) -> str:
     inst = summary.get("instability") if isinstance(summary, dict) else None
     reason = inst.get("reason") if isinstance(inst, dict) else None
     return str(reason) if reason else ""
+
+
+def _summary_float(summary: dict[str, Any], key: str) -> float:
+    v = summary.get(key)
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+
+def instability_time(summary: dict[str, Any] | None) -> float:
+    """When the detector stopped an unstable run, ``summary["instability"]["time"]``
+    [s]; NaN when the summary has no such entry."""
+    inst = summary.get("instability") if isinstance(summary, dict) else None
+    return _summary_float(inst, "time") if isinstance(inst, dict) else math.nan
+
+
+def collapse_measured(summary: dict[str, Any] | None) -> bool:
+    """True if an unstable run went unstable only after its collapse was measured
+    (see the module doc): its collapse time is finite, and its instability time is
+    later than both the collapse time and ``last_loud_time``.
+
+    Parameters
+    ----------
+    summary : dict or None
+        A parsed ``summary.json`` (one without ``last_loud_time``, from an older
+        solver, never counts).
+
+    Returns
+    -------
+    bool
+        False for any other status.
+    """
+    if not isinstance(summary, dict) or summary.get("status") != "unstable":
+        return False
+    t_c, loud = _summary_float(summary, "collapse_time"), _summary_float(summary,
+                                                                          "last_loud_time")
+    t_u = instability_time(summary)
+    return all(map(math.isfinite, (t_c, loud, t_u))) and t_u > max(t_c, loud)
 
 
 def _runner_record(case_dir: Path) -> dict[str, Any] | None:

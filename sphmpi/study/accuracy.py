@@ -158,6 +158,14 @@ def relative_deviation(values: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return np.where(ref != 0, out, np.nan)
 
 
+def _done_values(cube: Any, name: str) -> np.ndarray:
+    """``cube[name]`` as floats, NaN where the case is not done: the cube keeps the
+    numbers of an unstable run that had measured its collapse
+    (sphmpi.campaign.results.collapse_measured), the study scores done runs only."""
+    status = cube["status_reference" if name.endswith("_reference") else "status"].values
+    return np.where(status == "done", np.asarray(cube[name].values, dtype=float), np.nan)
+
+
 def symmetric_errors_of_run(case_dir: Path, config: Any) -> dict[str, float]:
     """Score one free-collapse run directory against Eq 6.
 
@@ -274,7 +282,7 @@ def accuracy_dataset(campaign: Campaign, directory: Path, cube: Any) -> Any:
 
     # wall cases: deviation from the same variant's converged value
     for qname, dev, units, long_name in WALL_QUANTITIES:
-        vals = np.asarray(cube[qname].values, dtype=float).reshape(V, S, P, R)
+        vals = _done_values(cube, qname).reshape(V, S, P, R)
         conv = np.full((V, S, P), np.nan)
         order = np.full((V, S, P), np.nan)
         method = np.full((V, S, P), "none", dtype=object)
@@ -301,8 +309,8 @@ def accuracy_dataset(campaign: Campaign, directory: Path, cube: Any) -> Any:
         for suffix, dims, shape in (("", dims_w, (V, S, P, R)), ("_reference", dims_s,
                                                                  (V, P, R))):
             src = cube[key + suffix]
-            data[key + suffix] = xr.Variable(dims, np.asarray(src.values, float).reshape(shape),
-                                             dict(src.attrs))
+            data[key + suffix] = xr.Variable(dims, _done_values(cube, key + suffix).reshape(
+                shape), dict(src.attrs))
     for key in cost_keys:
         wall = np.asarray(data[key].values).reshape(V, S * P, R)
         ref = np.asarray(data[key + "_reference"].values)
