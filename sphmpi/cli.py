@@ -148,9 +148,11 @@ def run_scene(cfg: Config, log: Any, checkpoint: Any = None) -> tuple[dict, Any]
             order = np.argsort(whole["id"])
             writer.write(s.state.step, s.state.time, {k: v[order] for k, v in whole.items()})
 
-    summary = sim.run(progress=_progress(log),
-                      snapshot=snapshot if cfg.output.snapshot_every else None)
-    sim.domain.close()
+    try:
+        summary = sim.run(progress=_progress(log),
+                          snapshot=snapshot if cfg.output.snapshot_every else None)
+    finally:
+        sim.domain.close()
     if writer:
         writer.close()
     summary["config"] = cfg.to_dict()

@@ -78,7 +78,7 @@ from sphmpi.io import atomic_path
 from sphmpi.io.provenance import git_commit
 
 from .results import (CaseCheck, check_case, collapse_measured, instability_reason,
-                      instability_time)
+                      instability_time, summary_number)
 from .spec import Campaign, Case, CampaignError, parse_campaign
 
 __all__ = ["CUBE_FILE", "N_TIME", "aggregate", "build_cube", "characteristic_pressure",
@@ -171,8 +171,7 @@ def _num(summary: dict[str, Any] | None, key: str) -> float:
         return _num(summary, "wall_seconds") * _num(summary, "ranks")
     if key == "particle_steps":
         return _num(summary, "n_particles") * _num(summary, "n_steps")
-    v = summary.get(key)
-    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+    return summary_number(summary, key)
 
 
 

@@ -44,7 +44,7 @@ from sphmpi.io import read_summary
 from .spec import Case
 
 __all__ = ["GOOD", "SETTLED", "CaseCheck", "RUNNER_FILE", "check_case", "collapse_measured",
-           "instability_reason", "instability_time", "last_error_line"]
+           "instability_reason", "instability_time", "last_error_line", "summary_number"]
 
 #: the one status of a complete, valid case
 GOOD = "done"
@@ -129,16 +129,17 @@ def instability_reason(summary: dict[str, Any] | None) -> str:
     return str(reason) if reason else ""
 
 
-def _summary_float(summary: dict[str, Any], key: str) -> float:
-    v = summary.get(key)
+def summary_number(summary: dict[str, Any] | None, key: str) -> float:
+    """``summary[key]`` as a float; NaN if absent, null or not a number."""
+    v = summary.get(key) if isinstance(summary, dict) else None
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
 
 
 def instability_time(summary: dict[str, Any] | None) -> float:
     """When the detector stopped an unstable run, ``summary["instability"]["time"]``
     [s]; NaN when the summary has no such entry."""
-    inst = summary.get("instability") if isinstance(summary, dict) else None
-    return _summary_float(inst, "time") if isinstance(inst, dict) else math.nan
+    return summary_number(summary.get("instability") if isinstance(summary, dict) else None,
+                          "time")
 
 
 def collapse_measured(summary: dict[str, Any] | None) -> bool:
@@ -159,7 +160,7 @@ def collapse_measured(summary: dict[str, Any] | None) -> bool:
     """
     if not isinstance(summary, dict) or summary.get("status") != "unstable":
         return False
-    t_c, loud = _summary_float(summary, "collapse_time"), _summary_float(summary,
+    t_c, loud = summary_number(summary, "collapse_time"), summary_number(summary,
                                                                           "last_loud_time")
     t_u = instability_time(summary)
     return all(map(math.isfinite, (t_c, loud, t_u))) and t_u > max(t_c, loud)

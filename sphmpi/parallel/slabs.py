@@ -387,7 +387,6 @@ class SlabDomain:
             offset += int(n_in)
             self._send_buf.append(np.empty((len(idx), len(GHOST_STEP_FLOATS))))
             self._recv_buf.append(np.empty((int(n_in), len(GHOST_STEP_FLOATS))))
-        _free_requests(self._step_requests)
         self._step_requests.extend(self._requests(self._recv_buf, self._send_buf,
                                                   persistent=True))
         fr, ir = np.concatenate(blocks_f), np.concatenate(blocks_i)
@@ -395,9 +394,9 @@ class SlabDomain:
                 {f: ir[:, k] for k, f in enumerate(INT_FIELDS)})
 
     def close(self) -> None:
-        """Free the persistent requests of the ghost refresh (call when the run is
-        over: ``sphmpi run`` finalises MPI itself; otherwise this happens when the
-        domain is collected or at exit)."""
+        """Free the persistent requests of the ghost refresh: call when the run is over
+        (no ghost refresh after it). ``sphmpi run`` does, since it finalises MPI
+        itself; otherwise this happens when the domain is collected or at exit."""
         self._free_at_exit()
 
     @property
