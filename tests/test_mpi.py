@@ -76,6 +76,9 @@ def test_mass_and_count_conserved_through_migration_and_rebalancing(tmp_path):
                "--set", "parallel.rebalance_threshold=0.001",
                "--set", "output.snapshot_every=150")
     assert r.returncode == 0, r.stderr
+    # the ghost refresh's persistent requests, remade at every rebuild, are all freed
+    # before MPI is finalised (MPICH warns of each one left)
+    assert "persistent request" not in r.stderr, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["n_rebalances"] >= 1
     ts = xr.open_dataset(out / "timeseries.nc")
