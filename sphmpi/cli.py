@@ -108,6 +108,18 @@ def _progress(log: Any):
     return report
 
 
+def _warn_if_oversubscribed(comm: MPI.Comm, log: Any) -> None:
+    """One warning (rank 0) if a node runs more ranks than it has cores (collective)."""
+    from sphmpi.parallel.slabs import ranks_and_cores_on_node
+
+    ranks, cores = ranks_and_cores_on_node(comm)
+    if ranks > cores and comm.Get_rank() == 0:
+        log.warning(f"{ranks} ranks share {cores} core(s) on this node: MPI waits by "
+                    "spinning, so a waiting rank takes the core of a working one (3 ranks "
+                    "on 2 cores ran 15-18x slower than 2, benchmarks/NOTES.md 22); use at "
+                    f"most {cores} rank(s) per node")
+
+
 def run_scene(cfg: Config, log: Any, checkpoint: Any = None) -> tuple[dict, Any]:
     """Run ``cfg`` (from ``checkpoint`` if given) and write timeseries.nc,
     snapshots and (last) summary.json; an interrupted run writes a checkpoint only."""
@@ -127,6 +139,7 @@ def run_scene(cfg: Config, log: Any, checkpoint: Any = None) -> tuple[dict, Any]
         sim.stop_requested = True  # acted on at the next output step, on every rank
 
     signal.signal(signal.SIGTERM, request_stop)
+    _warn_if_oversubscribed(comm, log)
     log.info(f"{sim.n_particles} particles ({sim.n_liquid} liquid) on {comm.Get_size()} "
              f"rank(s), dL = {cfg.dl:.3e} m, h = {cfg.h:.3e} m, kernel {cfg.sph.kernel}, "
              f"boundary {cfg.scene.boundary}, standoff {cfg.scene.standoff}; set-up "

@@ -91,6 +91,24 @@ def test_mass_and_count_conserved_through_migration_and_rebalancing(tmp_path):
     assert np.array_equal(np.sort(ids), np.arange(s["n_particles"]))
 
 
+def test_more_ranks_than_cores_is_warned_once(tmp_path):
+    # two ranks pinned to one core (the affinity passes to mpiexec's children): rank 0
+    # warns, once; the same run on the cores this machine has does not
+    tiny = ["--set", "scene.resolution=10", "--set", "time.t_end=3e-9"]
+    one_core = sorted(os.sched_getaffinity(0))[:1]
+    cmd = [str(MPIEXEC), "-n", "2", str(BIN / "sphmpi"), "run", "--out", str(tmp_path / "a"),
+           *tiny]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                       preexec_fn=lambda: os.sched_setaffinity(0, one_core))
+    assert r.returncode == 0, r.stderr
+    warned = [ln for ln in r.stderr.splitlines() if "share 1 core(s)" in ln]
+    assert len(warned) == 1 and "rank 0/2 WARNING: 2 ranks" in warned[0], r.stderr
+    if len(os.sched_getaffinity(0)) >= 2:
+        r = sphmpi(2, tmp_path / "b", *tiny)
+        assert r.returncode == 0, r.stderr
+        assert "share" not in r.stderr, r.stderr
+
+
 def test_y_slabs_give_the_same_run(tmp_path, one_and_two):
     r = sphmpi(2, tmp_path / "y", *SCENE, *one_and_two[2], "--set", "parallel.axis=y",
                "--set", "time.t_end=4.5e-7")

@@ -38,6 +38,7 @@ order in the arrays: owned | neighbour ghosts | x-mirrors | y-mirrors.
 
 from __future__ import annotations
 
+import os
 import weakref
 
 import numpy as np
@@ -56,6 +57,20 @@ def _free_requests(requests: list[MPI.Prequest]) -> None:
         for request in requests:
             request.Free()
     requests.clear()
+
+
+def ranks_and_cores_on_node(comm: MPI.Comm) -> tuple[int, int]:
+    """(ranks of ``comm`` on this node, CPU cores they may run on together): the
+    union of the ranks' affinity masks, so that ranks bound one to a core count
+    their own cores (collective over ``comm``)."""
+    node = comm.Split_type(MPI.COMM_TYPE_SHARED)
+    try:
+        mine = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else \
+            set(range(os.cpu_count() or 1))
+        cores = set().union(*node.allgather(sorted(mine)))
+        return node.Get_size(), len(cores)
+    finally:
+        node.Free()
 
 
 class DecompositionError(ConfigError):
