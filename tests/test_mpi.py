@@ -24,10 +24,14 @@ SCENE = ["--set", "scene.resolution=20", "--set", "scene.standoff=1.2",
 
 
 def sphmpi(ranks: int, out: Path, *args: str, env: dict | None = None,
-           timeout: float = 600) -> subprocess.CompletedProcess:
+           timeout: float = 600, cores: list[int] | None = None) -> subprocess.CompletedProcess:
+    """``mpiexec -n ranks sphmpi run --out out *args``; ``cores``: pin the job to these
+    CPU cores (the affinity passes to mpiexec's children)."""
     cmd = [str(MPIEXEC), "-n", str(ranks), str(BIN / "sphmpi"), "run", "--out", str(out), *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, **(env or {})})
+                          env={**os.environ, **(env or {})},
+                          preexec_fn=None if cores is None else
+                          lambda: os.sched_setaffinity(0, cores))
 
 
 @pytest.fixture(scope="module", ids=["one_level", "two_levels"],
@@ -92,14 +96,10 @@ def test_mass_and_count_conserved_through_migration_and_rebalancing(tmp_path):
 
 
 def test_more_ranks_than_cores_is_warned_once(tmp_path):
-    # two ranks pinned to one core (the affinity passes to mpiexec's children): rank 0
-    # warns, once; the same run on the cores this machine has does not
+    # two ranks pinned to one core: rank 0 warns, once; the same run on the cores this
+    # machine has does not
     tiny = ["--set", "scene.resolution=10", "--set", "time.t_end=3e-9"]
-    one_core = sorted(os.sched_getaffinity(0))[:1]
-    cmd = [str(MPIEXEC), "-n", "2", str(BIN / "sphmpi"), "run", "--out", str(tmp_path / "a"),
-           *tiny]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
-                       preexec_fn=lambda: os.sched_setaffinity(0, one_core))
+    r = sphmpi(2, tmp_path / "a", *tiny, cores=sorted(os.sched_getaffinity(0))[:1])
     assert r.returncode == 0, r.stderr
     warned = [ln for ln in r.stderr.splitlines() if "share 1 core(s)" in ln]
     assert len(warned) == 1 and "rank 0/2 WARNING: 2 ranks" in warned[0], r.stderr
