@@ -257,8 +257,7 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     ``continuity = False`` leaves drho at 0, ``momentum = False`` leaves ax, ay
     untouched: the symplectic integrator (numerics.integrator) evaluates the
     continuity equation alone at the midpoint of the step and the momentum
-    equation alone at its end. Each of the three that compute something runs its
-    own copy of the pair loop (below), so no flag is read per pair.
+    equation alone at its end (see the last paragraph for how the flags are used).
 
     ``level`` (the particles' resolution levels, or None for one level) gives
     each pair the mean smoothing length of its class t = level_i + level_j,

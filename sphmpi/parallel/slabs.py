@@ -205,8 +205,8 @@ class SlabDomain:
     def reduce_in_place(self, buf: np.ndarray, op: MPI.Op) -> np.ndarray:
         """Element-wise reduction (MPI.MAX, MPI.SUM, ...) over ranks of the contiguous
         float64 array ``buf``, written into it and returned. Allocates nothing: the
-        per-step reductions use it on buffers of their own, where a cold call costs
-        ~15 us against ~22 us with two new arrays (benchmarks/NOTES.md 22)."""
+        per-step reductions use it on buffers of their own, where a cold call took
+        3-14 us against 15-22 us with two new arrays (benchmarks/NOTES.md 22)."""
         if self.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, buf, op=op)
         return buf
@@ -466,8 +466,8 @@ class SlabDomain:
         Startall, one wait). In a run the caches are cold when the refresh comes (the
         pair pass has streamed through them), and there Python and MPI cost far more
         than in a loop of their own: one Sendrecv after the other 32-38 us a call,
-        Irecv/Isend and one wait 17-22 us, and persistent requests save ~9 us more
-        of a cold call (benchmarks/NOTES.md 21, 22)."""
+        Irecv/Isend and one wait 17-22 us, and persistent requests take a few us off a
+        cold call (medians of 4 runs 31.6 -> 24.5 us; benchmarks/NOTES.md 21, 22)."""
         if not self._step_requests and not self._mirror_lists:
             return  # one rank, no symmetry plane: nothing to refresh
         t0 = MPI.Wtime()
