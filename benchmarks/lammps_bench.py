@@ -226,6 +226,7 @@ def throughput(resolutions: list[int], ranks_list: list[int], steps: int, repeat
                         loop, wall, s = run_sphmpi(work / f"sphmpi_r{res}_n{ranks}", ranks,
                                                    sets, "paper")
                         t.particles, t.steps = int(s["n_particles"]), int(s["n_steps"])
+                        t.extra.setdefault("timing", []).append(s.get("timing", {}))
                     t.loop.append(loop)
                     t.process.append(wall)
                     log(f"  R0/dL {res} ranks {ranks} {code:7s} repeat {rep + 1}: loop "
@@ -324,6 +325,33 @@ def time_to_solution(repeats: int, lammps: Path, work: Path, log
     return ours, theirs
 
 
+def median_repeat_timing(t: Timing) -> dict:
+    """summary.json ``timing`` of the repeat whose loop time is the median (sphmpi)."""
+    order = sorted(range(len(t.loop)), key=lambda i: t.loop[i])
+    return t.extra["timing"][order[(len(order) - 1) // 2]]
+
+
+def halving_table(one: Timing, two: Timing) -> list[str]:
+    """Markdown rows: each phase's time per step [us] on 1 rank and on 2 (the slower
+    rank), and what the 2-rank time exceeds half the 1-rank time by: where the
+    two-rank step does not halve (the median repeats' summary.json ``timing``)."""
+    t1, t2 = median_repeat_timing(one), median_repeat_timing(two)
+    us1, us2 = 1e6 / one.steps, 1e6 / two.steps
+    rows = ["| phase | 1 rank [us/step] | 2 ranks, slower rank [us/step] | 2 ranks less half "
+            "of 1 rank [us/step] |", "|---|---|---|---|"]
+    total = [0.0, 0.0]
+    for k in sorted(t1, key=lambda k: -t1[k]["max"]):
+        a, b = t1[k]["max"] * us1, t2.get(k, {"max": 0.0})["max"] * us2
+        if a < 0.5 and b < 0.5:
+            continue
+        total[0] += a
+        total[1] += b
+        rows.append(f"| {k} | {a:.0f} | {b:.0f} | {b - a / 2:+.0f} |")
+    rows.append(f"| all phases | {total[0]:.0f} | {total[1]:.0f} | "
+                f"{total[1] - total[0] / 2:+.0f} |")
+    return rows
+
+
 def _load() -> str:
     try:
         return f"{os.getloadavg()[0]:.2f}"
@@ -368,6 +396,13 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
             so = thr[("sphmpi", res, 1)].median_loop() / thr[("sphmpi", res, 2)].median_loop()
             sl = thr[("lammps", res, 1)].median_loop() / thr[("lammps", res, 2)].median_loop()
             lines.append(f"- R0/dL {res}: sphmpi {so:.2f}, LAMMPS {sl:.2f}")
+        for res in args.resolutions:
+            one, two = thr[("sphmpi", res, 1)], thr[("sphmpi", res, 2)]
+            lines += ["", f"Where sphmpi's two-rank step does not halve, R0/dL {res} (the "
+                      "median repeats' summary.json `timing`; a rank that waits for the "
+                      "other does so in the phase holding the next collective; a speed-up of "
+                      "1.8 allows the last column to sum to 0.056 of the 1-rank step):", "",
+                      *halving_table(one, two)]
     lines.append("")
     lines.append("Every repeat (loop seconds):")
     lines.append("")
