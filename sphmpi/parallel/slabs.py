@@ -25,7 +25,8 @@ At every neighbour-list rebuild (all ranks together):
 
 Between rebuilds, ``exchange_ghosts`` sends only what changes on a ghost
 (position, predicted velocity and density) along the same lists: one message
-to and one from each neighbour, both faces at once, sizes fixed at the rebuild.
+to and one from each neighbour, both faces at once, sizes fixed at the rebuild,
+each sent as chunks of at most EAGER_MESSAGE_BYTES.
 Slabs must be at least ``halo_width`` wide, so ghosts only come from the two
 neighbours.
 
@@ -48,6 +49,27 @@ from numba import njit
 from sphmpi.config import ConfigError
 from sphmpi.scene.particles import (GHOST_FLOATS, GHOST_STEP_FLOATS, INT_FIELDS,
                                     MIGRATE_FLOATS, ParticleSet)
+
+
+#: the largest message of the per-step ghost refresh [bytes]. MPICH's shared-memory
+#: transport sends a message of up to ~8 kB at once (eager: 8100 B measured here, 8192 B
+#: not) and a larger one only once the receiver is inside MPI too (rendezvous): then
+#: the rank that arrives first at the wait still has to hand the data over when the
+#: other comes. In chunks, the later rank finds its ghosts delivered (the refresh phase
+#: 46/33 -> 36/26 and 49/34 -> 28/27 us a step, max/min over ranks, at R0/dL 40;
+#: benchmarks/NOTES.md 23)
+EAGER_MESSAGE_BYTES = 8000
+
+
+def _row_chunks(buf: np.ndarray, max_bytes: int | None) -> list[np.ndarray]:
+    """``buf`` (rows first, C-contiguous) as views of whole rows of at most
+    ``max_bytes`` each: one view at least, empty for an empty buffer, so that both
+    ends of a message count the same chunks; None: [buf]."""
+    if max_bytes is None:
+        return [buf]
+    row_bytes = buf.itemsize * (buf.size // len(buf) if len(buf) else 1)
+    rows = max(1, max_bytes // row_bytes)
+    return [buf[s:s + rows] for s in range(0, max(len(buf), 1), rows)]
 
 
 def _free_requests(requests: list[MPI.Prequest]) -> None:
@@ -423,19 +445,24 @@ class SlabDomain:
     def _requests(self, recv: list[np.ndarray], send: list[np.ndarray], persistent: bool
                   ) -> list[MPI.Request]:
         """Requests to receive recv[k] from, and send send[k] to, the neighbours of face
-        k % 2 (``_faces``); none for a face without a neighbour (PROC_NULL). Message k
-        has tag k. Started (Irecv, Isend) or, if ``persistent``, to be started
-        (Recv_init, Send_init)."""
+        k % 2 (``_faces``); none for a face without a neighbour (PROC_NULL). Started
+        (Irecv, Isend; message k has tag k) or, if ``persistent`` (the per-step ghost
+        refresh), to be started (Recv_init, Send_init), each buffer as chunks of
+        whole rows of at most EAGER_MESSAGE_BYTES (chunk c of message k has tag
+        k + len(recv) c)."""
         comm, faces = self.comm, self._faces
         receive, send_to = (comm.Recv_init, comm.Send_init) if persistent else \
             (comm.Irecv, comm.Isend)
+        max_bytes = EAGER_MESSAGE_BYTES if persistent else None
         requests = []
         for k, (rbuf, sbuf) in enumerate(zip(recv, send)):
             dest, src = faces[k % 2]
             if src != MPI.PROC_NULL:
-                requests.append(receive(rbuf, source=src, tag=k))
+                for c, part in enumerate(_row_chunks(rbuf, max_bytes)):
+                    requests.append(receive(part, source=src, tag=k + len(recv) * c))
             if dest != MPI.PROC_NULL:
-                requests.append(send_to(sbuf, dest=dest, tag=k))
+                for c, part in enumerate(_row_chunks(sbuf, max_bytes)):
+                    requests.append(send_to(part, dest=dest, tag=k + len(recv) * c))
         return requests
 
     def _wait_both_faces(self, recv: list[np.ndarray], send: list[np.ndarray]) -> None:
