@@ -67,8 +67,7 @@ def _row_chunks(buf: np.ndarray, max_bytes: int | None) -> list[np.ndarray]:
     ends of a message count the same chunks; None: [buf]."""
     if max_bytes is None:
         return [buf]
-    row_bytes = buf.itemsize * (buf.size // len(buf) if len(buf) else 1)
-    rows = max(1, max_bytes // row_bytes)
+    rows = max(1, max_bytes // (buf.itemsize * int(np.prod(buf.shape[1:]))))
     return [buf[s:s + rows] for s in range(0, max(len(buf), 1), rows)]
 
 
