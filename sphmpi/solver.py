@@ -43,9 +43,9 @@ from mpi4py import MPI
 from sphmpi import __version__
 from sphmpi.config import Config
 from sphmpi.diagnostics.collapse import collapse_time, run_results
-from sphmpi.diagnostics.probes import (VOID_PHI, ProbeGrids, interpolate_at_points,
-                                       liquid_statistics, make_probe_grids,
-                                       mean_probe_pressure)
+from sphmpi.diagnostics.probes import (VOID_PHI, ProbeGrids, fluid_fraction_at_points,
+                                       liquid_shepard_sums, liquid_statistics,
+                                       make_probe_grids, mean_probe_pressure)
 from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time
 from sphmpi.io.checkpoint import Checkpoint, write_checkpoint
 from sphmpi.io.provenance import git_commit
@@ -178,12 +178,11 @@ class Simulation:
             if self.geo.refined else None)
         self.grids: ProbeGrids = make_probe_grids(self.geo, cfg.mirror_planes)
         g = self.grids
-        # the points of diagnostics(): void grid then probe (the void ones capped)
-        self._diag_x = np.concatenate([g.void_x, g.probe_x])
-        self._diag_y = np.concatenate([g.void_y, g.probe_y])
-        self._diag_cap = np.concatenate([np.full(len(g.void_x), VOID_PHI),
-                                         np.full(len(g.probe_x), np.inf)])
-        self._probe_cap = np.full(len(g.probe_x), np.inf)
+        nv, npr = len(g.void_x), len(g.probe_x)
+        self._void_cap = np.full(nv, VOID_PHI)
+        #: this rank's share of diagnostics(): phi at the void points (nv,), then the
+        #: probe's liquid wsum and pw (2 x n_probe): one sum over ranks for all three
+        self._diag_share = np.zeros(nv + 2 * npr)
         #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
         #: they stray up to the skin out of it (numerics.neighbours.list_is_stale)
         self._reach = self.geo.max_support + self.geo.skin
@@ -192,9 +191,9 @@ class Simulation:
         self._skin_tuners = {(c, m): SkinPairTuner() for c in (False, True)
                              for m in (False, True)}
         #: wall probe samples not yet summed over ranks (track_peak, _flush_probe):
-        #: their times [s] and this rank's (phi, wsum, pw) rows, shape (>= k, 3, n_points)
+        #: their times [s] and this rank's (wsum, pw) rows, shape (>= k, 2, n_points)
         self._probe_times: list[float] = []
-        self._probe_buffer = np.zeros((cfg.output.every, 3, len(g.probe_x)))
+        self._probe_buffer = np.zeros((cfg.output.every, 2, npr))
         #: inner radius [m] of the far-field ring (pressure boundary), set with the
         #: next step at the end of each step (_reduce_step_end)
         self.ring_inner_radius = math.inf
@@ -551,11 +550,16 @@ class Simulation:
         """Current values of the SERIES quantities (SI units)."""
         ps, geo, g = self.ps, self.geo, self.grids
         dom = self.domain
-        nv = len(g.void_x)
-        phi, wsum, pw = self._interpolate(self._diag_x, self._diag_y, self._diag_cap)
+        nv, npr = len(g.void_x), len(g.probe_x)
+        share = self._diag_share
+        share.fill(0.0)
+        self._void_share(share[:nv])
+        self._probe_share(share[nv:nv + npr], share[nv + npr:])
+        total = dom.sum(share)
+        phi, wsum, pw = total[:nv], total[nv:nv + npr], total[nv + npr:]
         void_area = (float(np.count_nonzero(phi[:nv] < VOID_PHI)) * g.void_cell_area
                      * self.symmetry_factor)
-        probe = mean_probe_pressure(wsum[nv:], pw[nv:])
+        probe = mean_probe_pressure(wsum, pw)
         count, mass, ke, vmax, jet, rmin, rmax = liquid_statistics(
             ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.m, ps.kind, ps.n_local, geo.dl,
             geo.cavity_radius)
@@ -581,28 +585,27 @@ class Simulation:
             "kinetic_energy": ke,
         }
 
-    def _interpolate(self, pts_x: np.ndarray, pts_y: np.ndarray, phi_cap: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """phi, liquid Shepard weight and weighted pressure at points [m] (all ranks);
-        ``phi_cap`` as in :func:`interpolate_at_points`."""
-        share = np.zeros((3, len(pts_x)))
-        self._interpolation_share(pts_x, pts_y, phi_cap, share)
-        phi, wsum, pw = self.domain.sum(share)
-        return phi, wsum, pw
-
-    def _interpolation_share(self, pts_x: np.ndarray, pts_y: np.ndarray,
-                             phi_cap: np.ndarray, share: np.ndarray) -> None:
-        """Add this rank's share of (phi, wsum, pw) at the points [m] into ``share``
-        (3, n_points): its owned particles and their mirror images, at the points they
-        reach; the sum over ranks completes them (no density exchange to the ghosts)."""
-        ps, geo, grid, dom = self.ps, self.geo, self.nlist.grid, self.domain
+    def _void_share(self, phi: np.ndarray) -> None:
+        """Add this rank's share of the fluid fraction at the void points into ``phi``
+        (n_void,): its owned particles and their mirror images, at the points they
+        reach; the sum over ranks completes it (no density exchange to the ghosts)."""
+        ps, geo, grid, dom, g = self.ps, self.geo, self.nlist.grid, self.domain, self.grids
         lo, hi = dom.reach(self._reach)
-        interpolate_at_points(pts_x, pts_y, ps.x, ps.y, ps.m, ps.rho, ps.kind, dom.image_of,
-                              grid.cell_start, grid.cell_index, grid.x0, grid.y0, grid.size,
-                              grid.ncx, grid.ncy, geo.kernel_code, geo.h, geo.support,
-                              self.cfg.sph.rho0, self.b, phi_cap, share[0], share[1], share[2],
-                              lo, hi, dom.axis == "x", ps.level if geo.refined else None,
-                              grid.near)
+        fluid_fraction_at_points(g.void_x, g.void_y, ps.x, ps.y, ps.m, ps.rho, dom.image_of,
+                                 grid.cell_start, grid.cell_index, grid.x0, grid.y0,
+                                 grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
+                                 geo.support, self._void_cap, phi, lo, hi, dom.axis == "x",
+                                 ps.level if geo.refined else None, grid.near)
+
+    def _probe_share(self, wsum: np.ndarray, pw: np.ndarray) -> None:
+        """Add this rank's share of the wall probe's liquid Shepard sums into ``wsum``
+        [-] and ``pw`` [Pa] (n_probe,), as :meth:`_void_share` does for phi."""
+        ps, geo, grid, g = self.ps, self.geo, self.nlist.grid, self.grids
+        liquid_shepard_sums(g.probe_x, g.probe_y, ps.x, ps.y, ps.m, ps.rho, ps.kind,
+                            self.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
+                            grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
+                            geo.support, self.cfg.sph.rho0, self.b, wsum, pw,
+                            ps.level if geo.refined else None)
 
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the
@@ -615,7 +618,7 @@ class Simulation:
             self._flush_probe()  # guard: record() flushes at least every output.every steps
         row = self._probe_buffer[len(self._probe_times)]
         row.fill(0.0)
-        self._interpolation_share(self.grids.probe_x, self.grids.probe_y, self._probe_cap, row)
+        self._probe_share(row[0], row[1])
         self._probe_times.append(self.state.time)
         self.phase_seconds["probe"] += wallclock.perf_counter() - t0
 
@@ -626,10 +629,10 @@ class Simulation:
         if k == 0:
             return
         t0 = wallclock.perf_counter()
-        samples = self.domain.sum(self._probe_buffer[:k])  # (k, 3, n_points)
+        samples = self.domain.sum(self._probe_buffer[:k])  # (k, 2, n_points)
         st = self.state
         p_inf = self.cfg.scene.p_inf
-        for time, (_, wsum, pw) in zip(self._probe_times, samples):
+        for time, (wsum, pw) in zip(self._probe_times, samples):
             p = mean_probe_pressure(wsum, pw)
             if p > st.peak_wall_pressure:
                 st.peak_wall_pressure, st.peak_wall_pressure_time = p, time

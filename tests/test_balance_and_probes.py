@@ -5,7 +5,7 @@
 - ``SlabDomain.image_of`` maps every mirror ghost to the owned particle it
   images, so probe sums over owned particles and their images need no density
   exchange;
-- ``interpolate_at_points`` with a phi cap classifies void points exactly as
+- ``fluid_fraction_at_points`` with a phi cap classifies void points exactly as
   the full sum does;
 - the wall probe's peak is that of the every-step samples, however seldom
   (output.every) they are summed over ranks.
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from sphmpi.config import load_config
-from sphmpi.diagnostics.probes import VOID_PHI, interpolate_at_points
+from sphmpi.diagnostics.probes import VOID_PHI, fluid_fraction_at_points
 from sphmpi.parallel.slabs import balanced_cuts, particle_work
 from sphmpi.solver import Simulation
 
@@ -77,21 +77,16 @@ def test_image_of_maps_every_mirror_to_its_owned_particle(quarter: Simulation) -
     assert np.any(ps.x[mirrors] < 0) and np.any(ps.y[mirrors] < 0)  # both planes
 
 
-def _interp_all(sim: Simulation, cap: float) -> np.ndarray:
-    """(phi, wsum, pw) at the void-grid points, each point capped at ``cap``."""
+def _interp(sim: Simulation, cap: float) -> np.ndarray:
+    """phi at the void-grid points, each point capped at ``cap``."""
     ps, geo, grid, g = sim.ps, sim.geo, sim.nlist.grid, sim.grids
     k = len(g.void_x)
-    out = np.zeros((3, k))
-    interpolate_at_points(g.void_x, g.void_y, ps.x, ps.y, ps.m, ps.rho, ps.kind,
-                          sim.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
-                          grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
-                          geo.support, sim.cfg.sph.rho0, sim.b, np.full(k, cap),
-                          out[0], out[1], out[2])
-    return out
-
-
-def _interp(sim: Simulation, cap: float) -> np.ndarray:
-    return _interp_all(sim, cap)[0]
+    phi = np.zeros(k)
+    fluid_fraction_at_points(g.void_x, g.void_y, ps.x, ps.y, ps.m, ps.rho,
+                             sim.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
+                             grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
+                             geo.support, np.full(k, cap), phi)
+    return phi
 
 
 def test_capped_void_test_is_exact(quarter: Simulation) -> None:
@@ -103,10 +98,6 @@ def test_capped_void_test_is_exact(quarter: Simulation) -> None:
     np.testing.assert_array_equal(capped[void], full[void])  # summed in full, bit for bit
     assert np.all(capped[~void] <= full[~void])
     assert np.any(capped[~void] < full[~void])  # the cap did stop early somewhere
-    # an uncapped point gets the liquid's Shepard sums; a capped one phi alone
-    shepard = _interp_all(quarter, np.inf)[1:]
-    assert np.all(shepard[0][~void] > 0)
-    assert np.all(_interp_all(quarter, VOID_PHI)[1:] == 0.0)
 
 
 def test_void_points_see_the_mirror_images(quarter: Simulation) -> None:

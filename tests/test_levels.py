@@ -11,13 +11,13 @@ import pytest
 from conftest import make_particles
 from sphmpi.config import (AUTO_FINE_RADIUS, Config, ConfigError, estimated_particles,
                            load_config)
-from sphmpi.diagnostics.probes import interpolate_at_points
+from sphmpi.diagnostics.probes import fluid_fraction_at_points, liquid_shepard_sums
 from sphmpi.numerics.neighbours import build_neighbour_list, list_radii
 from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
 from sphmpi.physics.eos import tait_b
 from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
 from sphmpi.scene.geometry import build_particles, scene_geometry
-from sphmpi.scene.particles import LIQUID
+from sphmpi.scene.particles import LIQUID, WALL
 from sphmpi.solver import Simulation
 from test_neighbours import SKIN, SUPPORT, _brute_force_pairs, _cloud, _list_pairs
 
@@ -122,26 +122,42 @@ def test_level_rates_conserve_momentum() -> None:
 
 @pytest.mark.parametrize("layout", ["mixed", "split"])
 def test_interpolation_with_levels_equals_brute_force(layout: str) -> None:
-    """Each particle enters the interpolation with its own smoothing length h 2^level."""
-    ps = _with_levels(_cloud(9, 900, 0), 9, layout)
+    """Each particle enters the interpolation with its own smoothing length h 2^level:
+    the void test's phi over all particles, the probe's Shepard sums over the liquid
+    (densities varied, so that the pressures differ; a third of the particles not
+    this rank's: image_of -1)."""
+    ps = _with_levels(_cloud(9, 900, 0, kinds=(LIQUID, WALL)), 9, layout)
+    rng = np.random.default_rng(4)
     ps.m[:] = 1e-10 * 4.0 ** ps.level
-    ps.rho[:] = 1000.0
+    ps.rho[:] = rng.uniform(990.0, 1030.0, ps.n_total)
+    image_of = np.where(rng.uniform(size=ps.n_total) < 1 / 3, -1, np.arange(ps.n_total))
     nl = build_neighbour_list(ps, SUPPORT, SKIN, refined=True)
     g = nl.grid
-    rng = np.random.default_rng(4)
     px, py = rng.uniform(-8e-5, 8e-5, 300), rng.uniform(-1.6e-4, 4e-5, 300)
     h = SUPPORT / 2.0
+    rho0, b = 1000.0, 1e8
     out = np.zeros((3, len(px)))
-    interpolate_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind, np.arange(ps.n_total),
-                          g.cell_start, g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy,
-                          WENDLAND, h, SUPPORT, 1000.0, 1e8, np.full(len(px), np.inf),
-                          out[0], out[1], out[2], -np.inf, np.inf, True, ps.level, g.near)
+    fluid_fraction_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, image_of, g.cell_start,
+                             g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, WENDLAND, h,
+                             SUPPORT, np.full(len(px), np.inf), out[0], -np.inf, np.inf,
+                             True, ps.level, g.near)
+    liquid_shepard_sums(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind, image_of, g.cell_start,
+                        g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, WENDLAND, h,
+                        SUPPORT, rho0, b, out[1], out[2], ps.level)
     hj = h * 2.0 ** ps.level
     r = np.hypot(px[:, None] - ps.x[None, :], py[:, None] - ps.y[None, :])
     w = np.vectorize(lambda q, hh: kernel_w(WENDLAND, q, hh))(r, np.broadcast_to(hj, r.shape))
-    brute = ((ps.m / ps.rho)[None, :] * w).sum(axis=1)
-    assert np.count_nonzero(brute) > 200
-    np.testing.assert_allclose(out[0], brute, rtol=1e-12, atol=1e-300)
+    vw = np.where(image_of >= 0, ps.m / ps.rho, 0.0)[None, :] * w
+    liquid = (ps.kind == LIQUID)[None, :]
+    pressure = b * ((ps.rho / rho0) ** 7 - 1.0)
+    phi = vw.sum(axis=1)
+    wsum = np.where(liquid, vw, 0.0).sum(axis=1)
+    pw = np.where(liquid, vw * pressure[None, :], 0.0).sum(axis=1)
+    assert np.count_nonzero(phi) > 200 and np.all(wsum < phi)
+    assert np.count_nonzero(ps.level[image_of >= 0]) > 50  # coarse ones among them
+    np.testing.assert_allclose(out[0], phi, rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(out[1], wsum, rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(out[2], pw, rtol=1e-10, atol=1e-12 * np.abs(pw).max())
 
 
 def _scene(*sets: str):

@@ -341,7 +341,7 @@ def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
     within the support of a point in the 3 x 3 cells around it: the interpolation at
     fixed points (void grid, wall probe) equals the brute-force sum. Rigid moves, each
     the largest that the test lets through."""
-    from sphmpi.diagnostics.probes import interpolate_at_points
+    from sphmpi.diagnostics.probes import fluid_fraction_at_points, liquid_shepard_sums
     from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
 
     rng = np.random.default_rng(5)
@@ -361,16 +361,20 @@ def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
                 break
         assert f > 0.5  # beyond the usual test's skin / 2
         out = np.zeros((3, len(px)))
-        interpolate_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind,
-                              np.arange(ps.n_total), g.cell_start, g.cell_index, g.x0, g.y0,
-                              g.size, g.ncx, g.ncy, code, h, SUPPORT, 1000.0, 1e8,
-                              np.full(len(px), np.inf), out[0], out[1], out[2])
+        img = np.arange(ps.n_total)
+        fluid_fraction_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, img, g.cell_start,
+                                 g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, code, h,
+                                 SUPPORT, np.full(len(px), np.inf), out[0])
+        liquid_shepard_sums(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind, img, g.cell_start,
+                            g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, code, h, SUPPORT,
+                            1000.0, 1e8, out[1], out[2])
         r = np.hypot(px[:, None] - ps.x[None, :], py[:, None] - ps.y[None, :])
         inside = r < SUPPORT
         assert inside.sum() > 1000
         w = np.vectorize(lambda q: kernel_w(code, q, h))(np.where(inside, r, SUPPORT))
         brute = ((ps.m / ps.rho)[None, :] * np.where(inside, w, 0.0)).sum(axis=1)
         np.testing.assert_allclose(out[0], brute, rtol=1e-12, atol=0.0)
+        np.testing.assert_allclose(out[1], brute, rtol=1e-12, atol=0.0)  # all liquid
 
 
 def test_max_displacement2() -> None:

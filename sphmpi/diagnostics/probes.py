@@ -89,26 +89,22 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
 
 
 @njit(cache=True)
-def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0,
-                          y0, size, ncx, ncy, kernel_code, h, support, rho0, b, phi_cap,
-                          phi, wsum_liquid, pw_liquid, lo=-np.inf, hi=np.inf, along_x=True,
-                          level=None, near=None):
-    """Per sample point: phi = sum (m/rho) W over all particles, and over the
-    liquid only the Shepard sums wsum = sum (m/rho) W and pw = sum (m/rho) P W.
+def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_index, x0, y0,
+                             size, ncx, ncy, kernel_code, h, support, phi_cap, phi,
+                             lo=-np.inf, hi=np.inf, along_x=True, level=None, near=None):
+    """Per sample point (gx, gy) [m]: phi = sum (m/rho) W over all particles (the
+    fluid fraction of the void test), added into ``phi``.
 
     Only particles j with image_of[j] >= 0 count (this rank's owned particles and
     their mirror images, see ``SlabDomain.image_of``), with the density of
     rho[image_of[j]]: the sums are this rank's share, and their sum over ranks is
-    the whole interpolant, with no density exchange to the ghosts. Adds into the
-    output arrays. The cell grid must have side >= support (the Verlet grid does).
+    the whole interpolant, with no density exchange to the ghosts. The cell grid
+    must have side >= support (the Verlet grid does).
 
     A point stops adding once its phi reaches ``phi_cap[g]`` (np.inf: never): every
     term is >= 0, so a share at the cap means a total at or above it, and a total
     below it is summed in full, bit for bit. The void test phi < 0.5 needs no more,
-    and skips about half the work in the liquid. A capped point (finite cap) sums
-    phi only: its wsum and pw are left as they were (the void test does not read
-    them; it saves the pressure's power 7 per liquid neighbour, a few percent of
-    the void grid's time on the TTS scene, benchmarks/NOTES.md 20).
+    and skips about half the work in the liquid.
 
     Only the points whose x (``along_x``) or y coordinate [m] lies in [lo, hi) are
     summed, those that a rank's particles reach; the others are left as they are.
@@ -133,13 +129,22 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
         cx = int((px - x0) / size)
         cy = int((py - y0) / size)
         a_phi = 0.0
-        a_w = 0.0
-        a_pw = 0.0
         cap = phi_cap[g]
-        shepard = cap == np.inf  # wsum and pw wanted (an uncapped point)
         reach = 1  # the stencil's half-width in cells
         if near is not None:
             reach = 2 if near[min(max(cy, 0), ncy - 1) * ncx + min(max(cx, 0), ncx - 1)] else 1
+        # Most of the void grid lies in the empty cavity: a stencil row's cells are
+        # consecutive in the cell order, so one difference of cell_start per row
+        # tells an empty stencil (the point adds 0) before the scan.
+        x_first, x_last = max(cx - reach, 0), min(cx + reach, ncx - 1)
+        empty = True
+        if x_first <= x_last:
+            for ny in range(max(cy - reach, 0), min(cy + reach + 1, ncy)):
+                if cell_start[ny * ncx + x_last + 1] > cell_start[ny * ncx + x_first]:
+                    empty = False
+                    break
+        if empty:
+            continue
         # The point's own cell first, then the rest of the stencil row by row: the
         # nearest particles weigh most, so a capped point in the liquid reaches its cap
         # after a few of them (4x less work late in the collapse). Capped or not, the
@@ -172,17 +177,76 @@ def interpolate_at_points(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell
                             if r2 >= s2_l[lj]:
                                 continue
                             wk = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h_l[lj], cw_l[lj])
-                        rho_j = rho[src]
-                        vw = m[j] / rho_j * wk
-                        a_phi += vw
-                        if shepard and kind[j] == LIQUID:
-                            a_w += vw
-                            a_pw += vw * tait_pressure(rho_j, rho0, b)
+                        a_phi += m[j] / rho[src] * wk
                         if a_phi >= cap:
                             break
         phi[g] += a_phi
-        wsum_liquid[g] += a_w
-        pw_liquid[g] += a_pw
+
+
+@njit(cache=True)
+def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0,
+                        size, ncx, ncy, kernel_code, h, support, rho0, b, wsum_liquid,
+                        pw_liquid, level=None):
+    """Per sample point (gx, gy) [m] of a small patch (the wall probe disc), over the
+    liquid: wsum = sum (m/rho) W [-] and pw = sum (m/rho) P W [Pa], added into
+    ``wsum_liquid`` and ``pw_liquid``; P is the Tait pressure of rho (``rho0``
+    [kg/m^3], ``b`` [Pa]). Which particles count (image_of), their densities, the
+    grid and ``level`` are as in :func:`fluid_fraction_at_points`.
+
+    Particle by particle: each liquid particle in the cells that reach the patch's
+    bounding box is visited once, its volume m/rho and pressure computed once, and
+    added at every point within its support. The wall probe has ~100 points within
+    a few supports of each other: a scan of 3 x 3 cells per point tests each
+    particle ~100 times and takes its power 7 ~50 times; here each once, and only
+    this rank's liquid particles are visited, so the ranks that meet under the
+    cavity share the work (benchmarks/NOTES.md 24).
+    """
+    n_points = len(gx)
+    if n_points == 0:
+        return
+    s2 = support * support
+    inv_h, cw = kernel_value_constants(kernel_code, h)
+    inv_h1, cw1 = kernel_value_constants(kernel_code, 2.0 * h)
+    s2_l = (s2, 4.0 * s2)
+    inv_h_l = (inv_h, inv_h1)
+    cw_l = (cw, cw1)
+    # a coarse particle (support 2 h_0-supports) lies within two cells of the points
+    reach = 1 if level is None else 2
+    x_lo, x_hi, y_lo, y_hi = gx[0], gx[0], gy[0], gy[0]
+    for g in range(1, n_points):
+        x_lo = min(x_lo, gx[g])
+        x_hi = max(x_hi, gx[g])
+        y_lo = min(y_lo, gy[g])
+        y_hi = max(y_hi, gy[g])
+    cx_lo = max(int((x_lo - x0) / size) - reach, 0)
+    cx_hi = min(int((x_hi - x0) / size) + reach, ncx - 1)
+    cy_lo = max(int((y_lo - y0) / size) - reach, 0)
+    cy_hi = min(int((y_hi - y0) / size) + reach, ncy - 1)
+    for cy in range(cy_lo, cy_hi + 1):
+        for cx in range(cx_lo, cx_hi + 1):
+            c = cy * ncx + cx
+            for s in range(cell_start[c], cell_start[c + 1]):
+                j = cell_index[s]
+                src = image_of[j]
+                if src < 0 or kind[j] != LIQUID:
+                    continue
+                lj = 0 if level is None else level[j]
+                s2_j = s2_l[lj]
+                inv_h_j = inv_h_l[lj]
+                cw_j = cw_l[lj]
+                rho_j = rho[src]
+                vol = m[j] / rho_j
+                vol_p = vol * tait_pressure(rho_j, rho0, b)
+                xj = x[j]
+                yj = y[j]
+                for g in range(n_points):
+                    dx = gx[g] - xj
+                    dy = gy[g] - yj
+                    r2 = dx * dx + dy * dy
+                    if r2 < s2_j:
+                        wk = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h_j, cw_j)
+                        wsum_liquid[g] += vol * wk
+                        pw_liquid[g] += vol_p * wk
 
 
 #: below this liquid kernel weight a probe point counts as void (P_b = 0); a point

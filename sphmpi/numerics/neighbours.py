@@ -54,10 +54,9 @@ skin cannot close that gap (neither can it for pairs that no rank holds
 together, which were at least 2 r_l apart too); and every particle stays within
 the skin of its build position, so the cell grid of side >= r_l = support + skin
 still holds, in the 3 x 3 cells around any point, every particle within the
-support of it (``diagnostics.probes.interpolate_at_points`` relies on that;
-a first version bounded only 2 max |d| by r_l + skin and broke it). On the
-default collapse it rebuilds 35% less often than the usual test, with the same
-interacting pairs (benchmarks/NOTES.md, item 13). After a full test that passed
+support of it (the field probes of ``diagnostics.probes`` rely on that; a first
+version bounded only 2 max |d| by r_l + skin and broke it). On the default collapse
+it rebuilds 35% less often than the usual test, with the same interacting pairs (benchmarks/NOTES.md, item 13). After a full test that passed
 with largest box difference E, a particle that moves by at most D widens every
 box by at most D on each side, so every difference by at most 2 sqrt(2) D: while
 E + 2 sqrt(2) D <= skin (D measured from the positions of that test) the full test
