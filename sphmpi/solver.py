@@ -559,7 +559,7 @@ class Simulation:
         phi, wsum, pw = total[:nv], total[nv:nv + npr], total[nv + npr:]
         void_area = (float(np.count_nonzero(phi[:nv] < VOID_PHI)) * g.void_cell_area
                      * self.symmetry_factor)
-        probe = mean_probe_pressure(wsum, pw)
+        probe = float(mean_probe_pressure(wsum, pw))
         count, mass, ke, vmax, jet, rmin, rmax = liquid_statistics(
             ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.m, ps.kind, ps.n_local, geo.dl,
             geo.cavity_radius)
@@ -632,8 +632,8 @@ class Simulation:
         samples = self.domain.sum(self._probe_buffer[:k])  # (k, 2, n_points)
         st = self.state
         p_inf = self.cfg.scene.p_inf
-        for time, (wsum, pw) in zip(self._probe_times, samples):
-            p = mean_probe_pressure(wsum, pw)
+        pressures = mean_probe_pressure(samples[:, 0], samples[:, 1]).tolist()
+        for time, p in zip(self._probe_times, pressures):
             if p > st.peak_wall_pressure:
                 st.peak_wall_pressure, st.peak_wall_pressure_time = p, time
             if p - p_inf >= self.cfg.time.decay_fraction * (st.peak_wall_pressure - p_inf):

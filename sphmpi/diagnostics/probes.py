@@ -254,14 +254,15 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
 PROBE_MIN_LIQUID_WEIGHT = 0.2
 
 
-def mean_probe_pressure(wsum_liquid: np.ndarray, pw_liquid: np.ndarray) -> float:
-    """Mean over probe points of the Shepard liquid pressure [Pa], 0 where void."""
-    if len(wsum_liquid) == 0:
-        return math.nan
+def mean_probe_pressure(wsum_liquid: np.ndarray, pw_liquid: np.ndarray) -> np.ndarray:
+    """Mean over the probe points (the last axis) of the Shepard liquid pressure
+    [Pa], 0 where void: shape (...) of the inputs' (..., n_points), e.g. one value
+    per buffered sample (NaN without probe points)."""
+    if wsum_liquid.shape[-1] == 0:
+        return np.full(wsum_liquid.shape[:-1], np.nan)
     wet = wsum_liquid >= PROBE_MIN_LIQUID_WEIGHT
-    p = np.zeros(len(wsum_liquid))
-    p[wet] = pw_liquid[wet] / wsum_liquid[wet]
-    return float(p.mean())
+    p = np.where(wet, pw_liquid / np.where(wet, wsum_liquid, 1.0), 0.0)
+    return p.mean(axis=-1)
 
 
 @njit(cache=True)
