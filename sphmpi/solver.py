@@ -291,15 +291,17 @@ class Simulation:
         st.collapse_time = collapse_time(st.series["time"], st.series["void_area"])
         if same_layout:
             dom.cuts = ck.cuts.copy()
-            x_now, y_now = ps.x.copy(), ps.y.copy()
-            ps.x[:], ps.y[:] = ps.xb, ps.yb  # the halo and the list as they were built
+            nl = ps.n_local
+            x_now, y_now = ps.x[:nl].copy(), ps.y[:nl].copy()
+            ps.x[:nl], ps.y[:nl] = ps.xb[:nl], ps.yb[:nl]  # the halo and list as built
             dom.build_halo(ps)
             self.nlist = build_neighbour_list(ps, self.geo.support, self.geo.skin, sort=False,
                                               refined=self.geo.refined)
-            ps.x[: ps.n_local], ps.y[: ps.n_local] = x_now, y_now
+            ps.x[:nl], ps.y[:nl] = x_now, y_now
             dom.exchange_ghosts(ps)
         else:
-            coords = np.concatenate(dom.comm.allgather(ps.x if dom.axis == "x" else ps.y))
+            coords = np.concatenate(dom.comm.allgather((ps.x if dom.axis == "x" else ps.y)
+                                                       [: ps.n_local]))
             dom.cuts = balanced_cuts(coords, dom.size)
             self.nlist = self._rebuild()
 

@@ -297,12 +297,22 @@ class SlabDomain:
             self.comm_seconds += MPI.Wtime() - t0
             return
         frecv, irecv = self._exchange_leavers(ps, order, counts, recv_counts)
-        keep = slice(0, nl) if len(leave) == 0 else np.nonzero(stays)[0]
-        floats = {f: np.concatenate([getattr(ps, f)[keep], frecv[:, k]])
-                  for k, f in enumerate(MIGRATE_FLOATS)}
-        ints = {f: np.concatenate([getattr(ps, f)[keep].astype(np.int64), irecv[:, k]])
-                for k, f in enumerate(INT_FIELDS)}
-        ps.set_arrays(floats, ints, nl - len(leave) + n_in)
+        # in place: the stayers close up in their order, the arrivals follow
+        n_stay = nl - len(leave)
+        ps.drop_ghosts()
+        if len(leave):
+            keep = np.nonzero(stays)[0]
+            for f in MIGRATE_FLOATS + INT_FIELDS:
+                a = getattr(ps, f)
+                a[:n_stay] = a[keep]
+        ps.n_local = ps.n_total = n_stay
+        ps.reserve(n_stay + n_in)
+        arrivals = slice(n_stay, n_stay + n_in)
+        for k, f in enumerate(MIGRATE_FLOATS):
+            getattr(ps, f)[arrivals] = frecv[:, k]
+        for k, f in enumerate(INT_FIELDS):
+            getattr(ps, f)[arrivals] = irecv[:, k]
+        ps.n_local = ps.n_total = n_stay + n_in
         self.comm_seconds += MPI.Wtime() - t0
 
     def _exchange_leavers(self, ps: ParticleSet, order: np.ndarray, counts: np.ndarray,
@@ -361,23 +371,16 @@ class SlabDomain:
 
     # -- halo -----------------------------------------------------------------
     def build_halo(self, ps: ParticleSet) -> None:
-        """Append ghosts from both neighbours, then mirror ghosts (ps holds owned only),
-        with one new set of arrays for all of them."""
+        """Append ghosts from both neighbours, then mirror ghosts (ps holds owned
+        only), written in place after the owned rows (ParticleSet.reserve). A ghost
+        row has the fields GHOST_FLOATS and INT_FIELDS of its source; its other
+        MIGRATE_FLOATS are 0."""
         t0 = MPI.Wtime()
         floats, ints = self._neighbour_ghost_rows(ps)
         self._mirror_lists = []
-        n = ps.n_total
-        if len(floats["x"]) or self.mirrors:
-            # the held rows that mirrors copy: owned | neighbour ghosts (| x-mirrors)
-            held_f = {f: np.concatenate([getattr(ps, f)[:n], floats[f]]) for f in GHOST_FLOATS}
-            held_i = {f: np.concatenate([getattr(ps, f)[:n].astype(np.int64), ints[f]])
-                      for f in INT_FIELDS}
-            for axis in self.mirrors:
-                self._add_mirror_rows(held_f, held_i, axis)
-            n_new = len(held_f["x"]) - n
-            allf = {f: held_f[f] if f in held_f else
-                    np.concatenate([getattr(ps, f)[:n], np.zeros(n_new)]) for f in MIGRATE_FLOATS}
-            ps.set_arrays(allf, held_i, ps.n_local)
+        self._append_ghost_rows(ps, floats, ints)
+        for axis in self.mirrors:
+            self._add_mirror_rows(ps, axis)
         image_of = np.full(ps.n_total, -1, dtype=np.int64)
         image_of[: ps.n_local] = np.arange(ps.n_local)
         for src, start, _ in self._mirror_lists:  # a y-mirror of an x-mirror resolves too
@@ -385,16 +388,32 @@ class SlabDomain:
         self.image_of = image_of
         self.comm_seconds += MPI.Wtime() - t0
 
-    def _neighbour_ghost_rows(self, ps: ParticleSet
-                              ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    @staticmethod
+    def _append_ghost_rows(ps: ParticleSet, floats: np.ndarray, ints: np.ndarray) -> None:
+        """Write ghost rows after row n_total: ``floats`` (n, GHOST_FLOATS), ``ints``
+        (n, INT_FIELDS); the other MIGRATE_FLOATS 0."""
+        n, k = ps.n_total, len(floats)
+        ps.reserve(n + k)
+        rows = slice(n, n + k)
+        for c, f in enumerate(GHOST_FLOATS):
+            getattr(ps, f)[rows] = floats[:, c]
+        for c, f in enumerate(INT_FIELDS):
+            getattr(ps, f)[rows] = ints[:, c]
+        for f in MIGRATE_FLOATS:
+            if f not in GHOST_FLOATS:
+                getattr(ps, f)[rows] = 0.0
+        ps.n_total = n + k
+
+    def _neighbour_ghost_rows(self, ps: ParticleSet) -> tuple[np.ndarray, np.ndarray]:
         """Send this rank's owned particles within halo_width of each face to the
-        neighbour beyond it; returns the rows received (GHOST_FLOATS and INT_FIELDS,
-        left neighbour's first), and sets up the per-step exchange lists."""
+        neighbour beyond it; returns the rows received, (n, GHOST_FLOATS) and (n,
+        INT_FIELDS), the left neighbour's first, and sets up the per-step exchange
+        lists."""
         self._send_idx, self._send_buf, self._recv_buf, self._recv_slices = [], [], [], []
         _free_requests(self._step_requests)
         if self.size == 1:
-            return ({f: np.empty(0) for f in GHOST_FLOATS},
-                    {f: np.empty(0, np.int64) for f in INT_FIELDS})
+            return (np.empty((0, len(GHOST_FLOATS))),
+                    np.empty((0, len(INT_FIELDS)), dtype=np.int64))
         nl = ps.n_local
         coord = self._coord(ps)[:nl]
         lo, hi = self.cuts[self.rank], self.cuts[self.rank + 1]
@@ -425,9 +444,7 @@ class SlabDomain:
             self._recv_buf.append(np.empty((int(n_in), len(GHOST_STEP_FLOATS))))
         self._step_requests.extend(self._requests(self._recv_buf, self._send_buf,
                                                   persistent=True))
-        fr, ir = np.concatenate(blocks_f), np.concatenate(blocks_i)
-        return ({f: fr[:, k] for k, f in enumerate(GHOST_FLOATS)},
-                {f: ir[:, k] for k, f in enumerate(INT_FIELDS)})
+        return np.concatenate(blocks_f), np.concatenate(blocks_i)
 
     def close(self) -> None:
         """Free the persistent requests of the ghost refresh: call when the run is over
@@ -469,20 +486,17 @@ class SlabDomain:
         all at once."""
         MPI.Request.Waitall(self._requests(recv, send, persistent=False))
 
-    def _add_mirror_rows(self, held_f: dict[str, np.ndarray], held_i: dict[str, np.ndarray],
-                         axis: str) -> None:
-        """Append to the held rows the mirror image in the plane ``axis`` = 0 of every
-        held row within halo_width of it (normal coordinate and velocity reflected)."""
-        n = len(held_f["x"])
-        coord = held_f["x"] if axis == "x" else held_f["y"]
-        src = np.nonzero(coord < self.halo_width)[0]
+    def _add_mirror_rows(self, ps: ParticleSet, axis: str) -> None:
+        """Append the mirror image in the plane ``axis`` = 0 of every held row within
+        halo_width of it (normal coordinate and velocity reflected)."""
+        n = ps.n_total
+        src = np.nonzero((ps.x if axis == "x" else ps.y)[:n] < self.halo_width)[0]
         flip_x = axis == "x"
         flipped = ("x", "vxe") if flip_x else ("y", "vye")
-        for f in GHOST_FLOATS:
-            rows = held_f[f][src]
-            held_f[f] = np.concatenate([held_f[f], -rows if f in flipped else rows])
-        for f in INT_FIELDS:
-            held_i[f] = np.concatenate([held_i[f], held_i[f][src]])
+        floats = np.stack([-getattr(ps, f)[src] if f in flipped else getattr(ps, f)[src]
+                           for f in GHOST_FLOATS], axis=1)
+        ints = np.stack([getattr(ps, f)[src] for f in INT_FIELDS], axis=1)
+        self._append_ghost_rows(ps, floats, ints)
         self._mirror_lists.append((src, n, flip_x))
 
     def exchange_ghosts(self, ps: ParticleSet) -> None:

@@ -33,7 +33,9 @@ GHOST_STEP_FLOATS = ("x", "y", "vxe", "vye", "rhoe")
 
 @dataclass
 class ParticleSet:
-    """All particle arrays of one rank; shapes (capacity,), SI units.
+    """All particle arrays of one rank; shapes (capacity,), SI units: rows
+    [0, n_local) are the owned particles, [n_local, n_total) the ghosts, and the
+    rows beyond are spare (stale; see :meth:`reserve`).
 
     x, y [m] positions; vx, vy [m/s] velocities; rho [kg/m^3] density;
     m [kg/m] mass per unit depth; ax, ay [m/s^2] and drho [kg/m^3/s] rates;
@@ -89,10 +91,23 @@ class ParticleSet:
 
     def drop_ghosts(self) -> None:
         """Keep the owned particles only (n_total = n_local). The arrays keep their
-        length: the rows past n_total are stale until the next halo replaces every
-        array (SlabDomain.build_halo), which reads only rows < n_total; a copy of
-        every array here would be one more per rebuild."""
+        length: the rows past n_total are stale, and every reader takes rows
+        < n_total only (the next halo writes its ghosts over them)."""
         self.n_total = self.n_local
+
+    def reserve(self, n: int) -> None:
+        """Make every array hold at least ``n`` rows, keeping rows < n_total. Grown by
+        a quarter more than asked, so that the rebuilds' halos and arrivals are written
+        in place and seldom reallocate (a new set of arrays per rebuild cost ~0.4 ms
+        on the TTS scene, benchmarks/NOTES.md 24)."""
+        if len(self.x) >= n:
+            return
+        capacity = n + n // 4
+        for name in STATE_FIELDS + WORK_FIELDS:
+            old = getattr(self, name)
+            new = np.zeros(capacity, dtype=old.dtype)
+            new[: self.n_total] = old[: self.n_total]
+            setattr(self, name, new)
 
     def permute_local(self, order: np.ndarray) -> None:
         """Reorder the owned particles by ``order`` (a permutation of range(n_local))."""
