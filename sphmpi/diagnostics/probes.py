@@ -88,6 +88,16 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
     )
 
 
+@njit(cache=True, inline="always")
+def _level_kernel_constants(kernel_code, h, support):
+    """Per resolution level (0: h, 1: 2 h): squared support [m^2] and the kernel's
+    value constants (physics.kernels.kernel_value_constants), as tuples."""
+    inv_h, cw = kernel_value_constants(kernel_code, h)
+    inv_h1, cw1 = kernel_value_constants(kernel_code, 2.0 * h)
+    s2 = support * support
+    return (s2, 4.0 * s2), (inv_h, inv_h1), (cw, cw1)
+
+
 @njit(cache=True)
 def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_index, x0, y0,
                              size, ncx, ncy, kernel_code, h, support, phi_cap, phi,
@@ -114,12 +124,10 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
     ``support``: level 0's); ``near`` (the grid's flags, neighbours.near_coarse_cells)
     widens the scan to two cells around the points near a coarse particle.
     """
-    s2 = support * support
-    inv_h, cw = kernel_value_constants(kernel_code, h)
-    inv_h1, cw1 = kernel_value_constants(kernel_code, 2.0 * h)
-    s2_l = (s2, 4.0 * s2)
-    inv_h_l = (inv_h, inv_h1)
-    cw_l = (cw, cw1)
+    s2_l, inv_h_l, cw_l = _level_kernel_constants(kernel_code, h, support)
+    s2 = s2_l[0]
+    inv_h = inv_h_l[0]
+    cw = cw_l[0]
     for g in range(len(gx)):
         px = gx[g]
         py = gy[g]
@@ -204,12 +212,7 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
     n_points = len(gx)
     if n_points == 0:
         return
-    s2 = support * support
-    inv_h, cw = kernel_value_constants(kernel_code, h)
-    inv_h1, cw1 = kernel_value_constants(kernel_code, 2.0 * h)
-    s2_l = (s2, 4.0 * s2)
-    inv_h_l = (inv_h, inv_h1)
-    cw_l = (cw, cw1)
+    s2_l, inv_h_l, cw_l = _level_kernel_constants(kernel_code, h, support)
     # a coarse particle (support 2 h_0-supports) lies within two cells of the points
     reach = 1 if level is None else 2
     x_lo, x_hi, y_lo, y_hi = gx[0], gx[0], gy[0], gy[0]

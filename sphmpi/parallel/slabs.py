@@ -306,13 +306,8 @@ class SlabDomain:
                 a = getattr(ps, f)
                 a[:n_stay] = a[keep]
         ps.n_local = ps.n_total = n_stay
-        ps.reserve(n_stay + n_in)
-        arrivals = slice(n_stay, n_stay + n_in)
-        for k, f in enumerate(MIGRATE_FLOATS):
-            getattr(ps, f)[arrivals] = frecv[:, k]
-        for k, f in enumerate(INT_FIELDS):
-            getattr(ps, f)[arrivals] = irecv[:, k]
-        ps.n_local = ps.n_total = n_stay + n_in
+        ps.append_rows(frecv, MIGRATE_FLOATS, irecv)
+        ps.n_local = ps.n_total
         self.comm_seconds += MPI.Wtime() - t0
 
     def _exchange_leavers(self, ps: ParticleSet, order: np.ndarray, counts: np.ndarray,
@@ -372,13 +367,13 @@ class SlabDomain:
     # -- halo -----------------------------------------------------------------
     def build_halo(self, ps: ParticleSet) -> None:
         """Append ghosts from both neighbours, then mirror ghosts (ps holds owned
-        only), written in place after the owned rows (ParticleSet.reserve). A ghost
-        row has the fields GHOST_FLOATS and INT_FIELDS of its source; its other
-        MIGRATE_FLOATS are 0."""
+        only), written in place after the owned rows (ParticleSet.append_rows). A
+        ghost row has the fields GHOST_FLOATS and INT_FIELDS of its source; its
+        other MIGRATE_FLOATS are 0."""
         t0 = MPI.Wtime()
         floats, ints = self._neighbour_ghost_rows(ps)
         self._mirror_lists = []
-        self._append_ghost_rows(ps, floats, ints)
+        ps.append_rows(floats, GHOST_FLOATS, ints)
         for axis in self.mirrors:
             self._add_mirror_rows(ps, axis)
         image_of = np.full(ps.n_total, -1, dtype=np.int64)
@@ -387,22 +382,6 @@ class SlabDomain:
             image_of[start:start + len(src)] = image_of[src]
         self.image_of = image_of
         self.comm_seconds += MPI.Wtime() - t0
-
-    @staticmethod
-    def _append_ghost_rows(ps: ParticleSet, floats: np.ndarray, ints: np.ndarray) -> None:
-        """Write ghost rows after row n_total: ``floats`` (n, GHOST_FLOATS), ``ints``
-        (n, INT_FIELDS); the other MIGRATE_FLOATS 0."""
-        n, k = ps.n_total, len(floats)
-        ps.reserve(n + k)
-        rows = slice(n, n + k)
-        for c, f in enumerate(GHOST_FLOATS):
-            getattr(ps, f)[rows] = floats[:, c]
-        for c, f in enumerate(INT_FIELDS):
-            getattr(ps, f)[rows] = ints[:, c]
-        for f in MIGRATE_FLOATS:
-            if f not in GHOST_FLOATS:
-                getattr(ps, f)[rows] = 0.0
-        ps.n_total = n + k
 
     def _neighbour_ghost_rows(self, ps: ParticleSet) -> tuple[np.ndarray, np.ndarray]:
         """Send this rank's owned particles within halo_width of each face to the
@@ -496,7 +475,7 @@ class SlabDomain:
         floats = np.stack([-getattr(ps, f)[src] if f in flipped else getattr(ps, f)[src]
                            for f in GHOST_FLOATS], axis=1)
         ints = np.stack([getattr(ps, f)[src] for f in INT_FIELDS], axis=1)
-        self._append_ghost_rows(ps, floats, ints)
+        ps.append_rows(floats, GHOST_FLOATS, ints)
         self._mirror_lists.append((src, n, flip_x))
 
     def exchange_ghosts(self, ps: ParticleSet) -> None:

@@ -109,6 +109,23 @@ class ParticleSet:
             new[: self.n_total] = old[: self.n_total]
             setattr(self, name, new)
 
+    def append_rows(self, floats: np.ndarray, float_names: tuple[str, ...],
+                    ints: np.ndarray) -> None:
+        """Write rows after row n_total (n_total grows by their number, n_local stays):
+        ``floats`` (k, len(float_names)) into those fields, ``ints`` (k, INT_FIELDS);
+        the other MIGRATE_FLOATS 0 (a ghost's velocity and density, say)."""
+        n, k = self.n_total, len(floats)
+        self.reserve(n + k)
+        rows = slice(n, n + k)
+        for c, name in enumerate(float_names):
+            getattr(self, name)[rows] = floats[:, c]
+        for c, name in enumerate(INT_FIELDS):
+            getattr(self, name)[rows] = ints[:, c]
+        for name in MIGRATE_FLOATS:
+            if name not in float_names:
+                getattr(self, name)[rows] = 0.0
+        self.n_total = n + k
+
     def permute_local(self, order: np.ndarray) -> None:
         """Reorder the owned particles by ``order`` (a permutation of range(n_local))."""
         nl = self.n_local
