@@ -128,3 +128,49 @@ def test_probe_peak_does_not_depend_on_when_samples_are_summed() -> None:
         runs.append((s["peak_wall_pressure"], s["peak_wall_pressure_time"], s["n_steps"]))
     assert runs[0][0] > 2 * 5e7  # a real peak, well above P_inf
     assert runs[1] == runs[0] and runs[2] == runs[0]
+
+
+def test_particle_rows_are_reserved_and_appended_in_place() -> None:
+    """reserve keeps the held rows and leaves spare ones; append_rows writes rows after
+    n_total (the given fields, the other migrating floats 0) without touching n_local."""
+    from conftest import make_particles
+    from sphmpi.scene.particles import INT_FIELDS, MIGRATE_FLOATS, WALL
+
+    ps = make_particles(np.arange(4.0), -np.arange(4.0), vx=np.ones(4), kind=WALL)
+    ps.n_total = 3  # row 3 spare
+    ps.reserve(10)
+    assert len(ps.x) >= 10 and len(ps.level) == len(ps.x)
+    np.testing.assert_array_equal(ps.x[:3], [0.0, 1.0, 2.0])
+    x_array = ps.x
+    ps.reserve(6)
+    assert ps.x is x_array  # enough room: nothing reallocated
+    floats = np.array([[7.0, 8.0], [9.0, 10.0]])
+    ints = np.array([[0, 41, 1], [2, 42, 0]])
+    ps.append_rows(floats, ("x", "rho"), ints)
+    assert (ps.n_local, ps.n_total) == (4, 5)
+    np.testing.assert_array_equal(ps.x[:5], [0.0, 1.0, 2.0, 7.0, 9.0])
+    np.testing.assert_array_equal(ps.rho[3:5], [8.0, 10.0])
+    np.testing.assert_array_equal(ps.vx[3:5], 0.0)  # not given: 0
+    np.testing.assert_array_equal(ps.vx[:3], 1.0)
+    for c, name in enumerate(INT_FIELDS):
+        np.testing.assert_array_equal(getattr(ps, name)[3:5], ints[:, c])
+    assert {"vx", "rho"} <= set(MIGRATE_FLOATS)
+
+
+def test_halo_is_rebuilt_in_place_and_the_same() -> None:
+    """A second halo on the same owned particles writes the same ghost rows into the
+    same arrays (the rows past n_total are reused, not reallocated)."""
+    cfg = load_config(overrides=["scene.resolution=10", "scene.standoff=none",
+                                 "scene.symmetry=quarter", "output.dir=unused"])
+    sim = Simulation(cfg)
+    ps, dom = sim.ps, sim.domain
+    n = ps.n_total
+    assert n > ps.n_local  # mirror ghosts of both planes
+    before = {f: getattr(ps, f)[:n].copy() for f in ("x", "y", "vxe", "rhoe", "m", "pid")}
+    arrays = {f: getattr(ps, f) for f in before}
+    ps.drop_ghosts()
+    dom.build_halo(ps)
+    assert ps.n_total == n
+    for f, a in before.items():
+        assert getattr(ps, f) is arrays[f]
+        np.testing.assert_array_equal(getattr(ps, f)[:n], a)

@@ -12,7 +12,9 @@ from conftest import make_particles
 from sphmpi.config import (AUTO_FINE_RADIUS, Config, ConfigError, estimated_particles,
                            load_config)
 from sphmpi.diagnostics.probes import fluid_fraction_at_points, liquid_shepard_sums
-from sphmpi.numerics.neighbours import build_neighbour_list, list_radii
+from sphmpi.numerics.neighbours import (_candidate_bound, _index_sorted, build_neighbour_list,
+                                       list_radii, make_grid, near_coarse_cells,
+                                       sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
 from sphmpi.physics.eos import tait_b
 from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
@@ -68,6 +70,38 @@ def test_level_pair_list_equals_brute_force(seed: int, n_ghost: int, layout: str
     assert classes == {0, 1, 2}  # every pair class is exercised
     if layout == "split":  # both stencil widths are
         assert 0 < nl.grid.near.mean() < 0.8
+
+
+@pytest.mark.parametrize(("seed", "n_ghost", "layout"),
+                         [(1, 0, "mixed"), (2, 150, "split"), (3, 300, "split")])
+def test_near_flags_and_candidate_bound_equal_their_definitions(seed: int, n_ghost: int,
+                                                                layout: str) -> None:
+    """near_coarse_cells flags exactly the cells within two (in x and y) of a cell with a
+    coarse particle; _candidate_bound equals the count of candidates the sorted build
+    visits, particle by particle (it sizes the build's buffer: no slack for a miss)."""
+    ps = _with_levels(_cloud(seed, 700, n_ghost), seed, layout)
+    sort_owned_by_cell(ps, SUPPORT + SKIN, refined=True)
+    grid, cells = make_grid(ps, SUPPORT + SKIN, 2)
+    ncx, ncy, n, nl = grid.ncx, grid.ncy, ps.n_total, ps.n_local
+    near = np.empty(ncx * ncy, dtype=np.uint8)
+    near_coarse_cells(cells, ps.level, n, ncx, ncy, near)
+    coarse = {(c % ncx, c // ncx) for c in cells[ps.level[:n] > 0]}
+    expected = [any(abs(cx - bx) <= 2 and abs(cy - by) <= 2 for bx, by in coarse)
+                for cy in range(ncy) for cx in range(ncx)]
+    assert np.array_equal(near.astype(bool), expected) and 0 < near.mean() < 1
+    _, _, ostart, gstart, _ = _index_sorted(cells, n, nl, ncx * ncy)
+    visited = 0
+    for i in range(nl):  # the candidates of _half_list_sorted's row i
+        c = int(cells[i])
+        w = 2 if near[c] else 1
+        visited += ostart[c + w + 1] - (i + 1)
+        for dy in range(1, w + 1):
+            visited += ostart[c + dy * ncx + w + 1] - ostart[c + dy * ncx - w]
+        for dy in range(-w, w + 1):
+            if 0 <= c // ncx + dy < ncy:
+                c0 = c + dy * ncx
+                visited += gstart[c0 + w + 1] - gstart[max(c0 - w, 0)]
+    assert _candidate_bound(cells, nl, ostart, gstart, ncx, ncy, near) == visited > 0
 
 
 def _rates(ps, nl, h: float, support: float, level) -> tuple[np.ndarray, ...]:
