@@ -137,6 +137,14 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
     ks = np.arange(-2 * n_half - 2, 2 * n_half + 2)
     ys = y_base + (ks + 0.5) * dl
     ys = ys[np.abs(ys) < outer + dl]
+    # the half (quarter) that a symmetry plane keeps, before the lattice is made: the
+    # same points in the same order (a 2 x 2 block lies on one side of a plane), at
+    # half (a quarter of) the set-up's peak memory
+    mirrors = cfg.mirror_planes
+    if "x" in mirrors:
+        xs = xs[xs > 0]
+    if "y" in mirrors:
+        ys = ys[ys > 0]
     X, Y = np.meshgrid(xs, ys)
     X = X.ravel()
     Y = Y.ravel()
@@ -145,7 +153,6 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
         X, Y, level = coarsen_outside(X, Y, geo.fine_radius, dl, y_base)
     kind = classify(X, Y, geo)
     keep = kind >= 0
-    mirrors = cfg.mirror_planes
     if "x" in mirrors:
         keep &= X > 0
     if "y" in mirrors:
