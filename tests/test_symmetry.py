@@ -46,3 +46,26 @@ def test_quarter_domain_matches_full_free_collapse():
 def test_quarter_with_a_wall_is_refused():
     with pytest.raises(ConfigError, match="quarter"):
         load_config(overrides=["scene.symmetry=quarter", "scene.standoff=1.0"])
+
+
+@pytest.mark.parametrize(("symmetry", "sets"), [("half", []), ("quarter", ["scene.standoff=none"])])
+def test_symmetric_set_up_keeps_the_full_lattice_part(symmetry: str, sets: list[str]) -> None:
+    """The half (quarter) scene is the part x > 0 (and y > 0) of the full one, the same
+    particles in the same order, though set-up makes only that part of the lattice."""
+    import numpy as np
+
+    from sphmpi.scene.geometry import build_particles
+
+    def scene(sym: str):
+        cfg = load_config(overrides=["scene.resolution=20", f"scene.symmetry={sym}", *sets])
+        ps, _ = build_particles(cfg, relax=False)
+        return ps
+
+    full, part = scene("none"), scene(symmetry)
+    keep = full.x > 0
+    if symmetry == "quarter":
+        keep &= full.y > 0
+    assert part.n_local == np.count_nonzero(keep) > 0
+    for name in ("x", "y", "m", "kind", "level"):
+        np.testing.assert_array_equal(getattr(part, name), getattr(full, name)[keep])
+    assert np.count_nonzero(part.level) > 0  # two levels: the coarse blocks too
