@@ -559,7 +559,7 @@ class Simulation:
         self._probe_share(share[nv:nv + npr], share[nv + npr:])
         total = dom.sum(share)
         phi, wsum, pw = total[:nv], total[nv:nv + npr], total[nv + npr:]
-        void_area = (float(np.count_nonzero(phi[:nv] < VOID_PHI)) * g.void_cell_area
+        void_area = (float(np.count_nonzero(phi < VOID_PHI)) * g.void_cell_area
                      * self.symmetry_factor)
         probe = float(mean_probe_pressure(wsum, pw))
         count, mass, ke, vmax, jet, rmin, rmax = liquid_statistics(

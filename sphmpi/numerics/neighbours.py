@@ -56,8 +56,9 @@ the skin of its build position, so the cell grid of side >= r_l = support + skin
 still holds, in the 3 x 3 cells around any point, every particle within the
 support of it (the field probes of ``diagnostics.probes`` rely on that; a first
 version bounded only 2 max |d| by r_l + skin and broke it). On the default collapse
-it rebuilds 35% less often than the usual test, with the same interacting pairs (benchmarks/NOTES.md, item 13). After a full test that passed
-with largest box difference E, a particle that moves by at most D widens every
+it rebuilds 35% less often than the usual test, with the same interacting pairs
+(benchmarks/NOTES.md, item 13). After a full test that passed with largest box
+difference E, a particle that moves by at most D widens every
 box by at most D on each side, so every difference by at most 2 sqrt(2) D: while
 E + 2 sqrt(2) D <= skin (D measured from the positions of that test) the full test
 is skipped, with the same decision (item 18: 78 instead of 186-216 us on 52 k
@@ -252,7 +253,7 @@ def _candidate_bound(cells, n_local, ostart, gstart, ncx, ncy, near=None) -> int
     cell by cell: the owned particles of a cell, in index order [ostart[c],
     ostart[c+1]), share their stencil, and the k-th of them has the candidates of
     the rest of its row after it, so the cell's count of those is a sum of an
-    arithmetic series (the same total as particle by particle, 20x faster)."""
+    arithmetic series (the same total as particle by particle, 3x faster)."""
     total = 0
     for c in range(ncx * ncy):
         first = ostart[c]

@@ -153,10 +153,6 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
         X, Y, level = coarsen_outside(X, Y, geo.fine_radius, dl, y_base)
     kind = classify(X, Y, geo)
     keep = kind >= 0
-    if "x" in mirrors:
-        keep &= X > 0
-    if "y" in mirrors:
-        keep &= Y > 0
     X, Y, kind, level = X[keep], Y[keep], kind[keep], level[keep]
     n = len(X)
     rho = np.full(n, geo.rho_init)
