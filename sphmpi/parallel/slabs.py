@@ -297,15 +297,16 @@ class SlabDomain:
             self.comm_seconds += MPI.Wtime() - t0
             return
         frecv, irecv = self._exchange_leavers(ps, order, counts, recv_counts)
-        # in place: the stayers close up in their order, the arrivals follow
+        # in place: the stayers close up in their order, the arrivals follow (the
+        # work arrays p, pob2, cs, xb, yb are not moved: the EOS and the list build
+        # that follow every rebuild write them before they are read)
         n_stay = nl - len(leave)
-        ps.drop_ghosts()
         if len(leave):
             keep = np.nonzero(stays)[0]
             for f in MIGRATE_FLOATS + INT_FIELDS:
                 a = getattr(ps, f)
                 a[:n_stay] = a[keep]
-        ps.n_local = ps.n_total = n_stay
+        ps.n_local = ps.n_total = n_stay  # the ghosts dropped too
         ps.append_rows(frecv, MIGRATE_FLOATS, irecv)
         ps.n_local = ps.n_total
         self.comm_seconds += MPI.Wtime() - t0
