@@ -55,7 +55,8 @@ from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_
                                         final_kick, half_drift_positions, kick_drift,
                                         kick_half_drift, liquid_out_of_bounds,
                                         reflect_at_plane, velocity_kick)
-from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, list_is_stale,
+from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, motion_bounds,
+                                        quick_list_verdict, relative_motion_test,
                                         sort_owned_by_cell)
 from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
                                    update_eos)
@@ -199,11 +200,11 @@ class Simulation:
         self.ring_inner_radius = math.inf
         #: scratch [m] for the end-of-step positions (_end_of_step_positions)
         self._end_x, self._end_y = np.empty(0), np.empty(0)
-        #: the per-step reductions' own buffers (SlabDomain.reduce_in_place): the stale
-        #: flags (now, at the step's end), the CFL limits and ring radius (vmax, amax,
-        #: -r), the far-field fit's sums (num, den)
-        self._step_flags, self._step_limits, self._step_sums = (np.zeros(2), np.zeros(3),
-                                                                np.zeros(2))
+        #: the per-step reductions' own buffers (SlabDomain.reduce_in_place): the list's
+        #: motion bounds (d2, moved2, extent; now, then at the step's end), the CFL
+        #: limits and ring radius (vmax, amax, -r), the far-field fit's sums (num, den)
+        self._step_bounds, self._step_limits, self._step_sums = (np.zeros(6), np.zeros(3),
+                                                                 np.zeros(2))
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init, self.geo.refined)
@@ -432,42 +433,76 @@ class Simulation:
     def _maybe_rebuild(self, lookahead_dt: float | None = None) -> bool:
         """Refresh the ghosts, then rebuild if the list may miss a pair (on any rank).
 
+        The ghosts' rows travel while the owned particles' motion bounds are taken
+        (``motion_bounds``); their maxima over ranks give ``quick_list_verdict`` for
+        every rank's held particles, and that reduction is the step's one point where
+        the ranks wait for each other. Only where it cannot tell do the held
+        particles, ghosts refreshed, get the full ``relative_motion_test`` (on every
+        rank, so that all remember the same test) and a second reduction.
+
         With ``lookahead_dt`` (the symplectic half step: its dt [s]) the same reduction
         also judges the list at the positions the step will end at, which are known
         then (``half_drift_positions``, bit for bit). Returns True if the list holds
         there too, so that the end of the step needs no check: one collective per
         step fewer wherever no rebuild is due."""
-        self._refresh_ghosts()
-        ps, clock, skin = self.ps, wallclock.perf_counter, self.geo.skin
+        ps, nlist, dom, clock = self.ps, self.nlist, self.domain, wallclock.perf_counter
+        skin, nl, ph = self.geo.skin, self.ps.n_local, self.phase_seconds
+        t0 = clock()
+        dom.start_ghost_refresh(ps)
         t1 = clock()
-        stale = list_is_stale(ps, self.nlist, skin)
-        stale_at_end = True
-        if lookahead_dt is not None and not stale:
-            stale_at_end = list_is_stale(ps, self.nlist, skin,
-                                         *self._end_of_step_positions(lookahead_dt))
-        flags = self._step_flags
-        flags[0], flags[1] = stale, stale_at_end
-        stale, stale_at_end = self.domain.reduce_in_place(flags, MPI.MAX)
+        bounds = self._step_bounds  # (d2, moved2, extent) now, then at the step's end
+        bounds[0], bounds[1] = motion_bounds(ps, nlist, nl)
+        bounds[2] = bounds[5] = nlist.checked_extent
+        bounds[3] = bounds[4] = math.inf
+        if lookahead_dt is not None:
+            bounds[3], bounds[4] = motion_bounds(
+                ps, nlist, nl, *self._end_of_step_positions(lookahead_dt, nl))
+        dom.reduce_in_place(bounds, MPI.MAX)
+        stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin)
+        stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin)
+        t2 = clock()
+        dom.finish_ghost_refresh(ps)
+        t3 = clock()
+        if stale is None:
+            # the full test, and the look-ahead again from the positions it remembers
+            bounds[0] = relative_motion_test(ps, nlist, skin)
+            if lookahead_dt is not None:
+                bounds[3], bounds[4] = motion_bounds(
+                    ps, nlist, nl, *self._end_of_step_positions(lookahead_dt, nl))
+                bounds[5] = nlist.checked_extent
+            dom.reduce_in_place(bounds, MPI.MAX)
+            stale = bool(bounds[0])
+            stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin)
+        if lookahead_dt is None or stale:
+            stale_at_end = True
+        elif stale_at_end is None:
+            stale_at_end = self._agree(relative_motion_test(
+                ps, nlist, skin, *self._end_of_step_positions(lookahead_dt)))
         if stale:
             self.nlist = self._rebuild()
             self.state.n_rebuilds += 1
-        self.phase_seconds["neighbour"] += clock() - t1
+        ph["ghosts"] += (t1 - t0) + (t3 - t2)
+        ph["neighbour"] += (t2 - t1) + (clock() - t3)
         return not (stale or stale_at_end)
 
-    def _end_of_step_positions(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Where the held particles (owned and ghosts) will be at the end of the
-        symplectic step of size dt [s], called at its half step: views of scratch
-        arrays (n_total,) [m], reused from step to step."""
+    def _end_of_step_positions(self, dt: float, n: int | None = None
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        """Where the held particles 0..n-1 (default: all, owned and ghosts; n_local:
+        the owned ones) will be at the end of the symplectic step of size dt [s],
+        called at its half step: views of scratch arrays (n,) [m], reused from step
+        to step."""
         ps, dom = self.ps, self.domain
-        n = ps.n_total
+        n = ps.n_total if n is None else n
         if len(self._end_x) < n:
             self._end_x, self._end_y = np.empty(n + n // 4), np.empty(n + n // 4)
         x, y = self._end_x[:n], self._end_y[:n]
         first = dom.first_mirror
         planes = self.cfg.mirror_planes
-        half_drift_positions(ps.x, ps.y, ps.vxe, ps.vye, n, dt, n if first is None else first,
+        n_reflect = n if first is None else min(first, n)
+        half_drift_positions(ps.x, ps.y, ps.vxe, ps.vye, n, dt, n_reflect,
                              "x" in planes, "y" in planes, x, y)
-        dom.mirror_positions(ps, x, y)
+        if n == ps.n_total:
+            dom.mirror_positions(ps, x, y)
         return x, y
 
     def _update_farfield(self) -> None:

@@ -4,6 +4,11 @@ at the end. That must take exactly the decisions of checking at the end: the sam
 rebuilds at the same steps, the same digits. Serial here; under ``mpiexec -n 2``
 (ghosts from the neighbour rank, mirror images of them) in test_two_ranks.
 
+The check itself judges the owned particles' motion bounds, maxima over ranks,
+while the ghosts' rows travel, and tests the held particles only where those
+cannot tell: it must decide as every rank's own test of its held particles
+(``list_is_stale`` after the refresh, combined over ranks) does.
+
 Run as a script (``python tests/test_lookahead.py``, under mpiexec or not) it prints
 the comparison of one scene as JSON, rank 0 only.
 """
@@ -28,16 +33,37 @@ SCENES = {
 STEPS = 500
 
 
+def held_particles_check(sim, lookahead_dt: float | None = None) -> bool:
+    """Simulation._maybe_rebuild as each rank's list_is_stale over its held particles
+    (ghosts refreshed first), the flags combined over ranks: the reference."""
+    from sphmpi.numerics.neighbours import list_is_stale
+
+    sim._refresh_ghosts()
+    ps, skin = sim.ps, sim.geo.skin
+    stale = list_is_stale(ps, sim.nlist, skin)
+    at_end = True
+    if lookahead_dt is not None and not stale:
+        at_end = list_is_stale(ps, sim.nlist, skin,
+                               *sim._end_of_step_positions(lookahead_dt))
+    stale, at_end = sim._agree(stale), sim._agree(at_end)
+    if stale:
+        sim.nlist = sim._rebuild()
+        sim.state.n_rebuilds += 1
+    return not (stale or at_end)
+
+
 def compare(scene: str, tmp: str) -> dict:
-    """Advance the scene STEPS steps with the look-ahead and without it (every step
-    checked at its end, as before the look-ahead); the differences, over all ranks."""
+    """Advance the scene STEPS steps with the look-ahead, without it (every step
+    checked at its end, as before the look-ahead) and with the reference check of
+    the held particles; the differences, over all ranks."""
     from mpi4py import MPI
 
     from sphmpi.config import load_config
     from sphmpi.solver import Simulation
 
     cfg = load_config(overrides=[*SCENES[scene], f"output.dir={tmp}"])
-    with_lookahead, checked_at_end = Simulation(cfg), Simulation(cfg)
+    with_lookahead, checked_at_end, held = Simulation(cfg), Simulation(cfg), Simulation(cfg)
+    held._maybe_rebuild = lambda lookahead_dt=None: held_particles_check(held, lookahead_dt)
     # without it: the end of every step runs its own check and reduction
     checked_at_end._maybe_rebuild = lambda lookahead_dt=None: Simulation._maybe_rebuild(
         checked_at_end)
@@ -52,20 +78,26 @@ def compare(scene: str, tmp: str) -> dict:
         sim._maybe_rebuild = counted
         for _ in range(STEPS):
             sim.advance()
+    for _ in range(STEPS):
+        held.advance()
     a, b = with_lookahead, checked_at_end
-    n = a.ps.n_local
-    same = bool(n == b.ps.n_local and all(
-        np.array_equal(getattr(a.ps, f)[:n], getattr(b.ps, f)[:n])
-        for f in ("x", "y", "vx", "vy", "rho")))
+
+    def same(b) -> bool:
+        n = a.ps.n_local
+        return bool(n == b.ps.n_local and all(
+            np.array_equal(getattr(a.ps, f)[:n], getattr(b.ps, f)[:n])
+            for f in ("x", "y", "vx", "vy", "rho")))
     comm = MPI.COMM_WORLD
-    return {"same_state": all(comm.allgather(same)),
-            "rebuilds": [a.state.n_rebuilds, b.state.n_rebuilds],
+    return {"same_state": all(comm.allgather(same(b))),
+            "same_as_held_check": all(comm.allgather(same(held))),
+            "rebuilds": [a.state.n_rebuilds, b.state.n_rebuilds, held.state.n_rebuilds],
             "end_checks": [end_checks[id(a)], end_checks[id(b)]], "steps": STEPS}
 
 
 def _check(r: dict) -> None:
     assert r["same_state"], r
-    assert r["rebuilds"][0] == r["rebuilds"][1], r
+    assert r["same_as_held_check"], r
+    assert r["rebuilds"][0] == r["rebuilds"][1] == r["rebuilds"][2], r
     assert r["rebuilds"][0] >= 10, r  # the scene must exercise rebuilds
     # with the look-ahead the end of a step is checked only where a rebuild was due
     # then (at most one check per rebuild), against every step without it

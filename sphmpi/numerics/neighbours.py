@@ -650,6 +650,67 @@ def _relative_motion_extent(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
     return math.sqrt(worst)
 
 
+def motion_bounds(ps: ParticleSet, nlist: NeighbourList, n: int,
+                  x: np.ndarray | None = None, y: np.ndarray | None = None
+                  ) -> tuple[float, float]:
+    """(d2, moved2) [m^2]: the largest squared displacement of particles 0..n-1 since
+    the build, and since the last full relative-motion test (inf if none since the
+    build), at ps.x, ps.y or at the positions ``x``, ``y`` [m]."""
+    x = ps.x if x is None else x
+    y = ps.y if y is None else y
+    d2 = max_displacement2(x, y, ps.xb, ps.yb, n)
+    checked = nlist.checked_xy
+    moved2 = math.inf if checked is None else max_displacement2(x, y, checked[0],
+                                                                checked[1], n)
+    return d2, moved2
+
+
+def quick_list_verdict(d2: float, moved2: float, checked_extent: float,
+                       skin: float) -> bool | None:
+    """The tests of ``list_is_stale`` that need no relative-motion binning, from
+    ``motion_bounds`` (d2, moved2 [m^2]), the last full test's extent [m] and the skin
+    [m]: False if the usual test 2 max |d| <= skin passes (nothing can have come in)
+    or if the last full test's bound still holds (module docstring); True if some
+    particle moved more than the skin (far pairs, and the cell grid must still locate
+    every particle); None if only ``relative_motion_test`` can tell.
+
+    Ghosts are copies or mirror images of owned particles, held since the same build
+    and checked at the same full tests, so they move as far: the maxima of d2, moved2
+    and the extent over every rank's owned particles give a verdict that holds for
+    every rank's held ones (the solver's reduction, made while the ghosts' rows are
+    on their way)."""
+    if 4.0 * d2 <= skin * skin:
+        return False
+    if d2 > skin * skin:
+        return True
+    if checked_extent + 2.0 * math.sqrt(2.0 * moved2) <= skin:
+        return False
+    return None
+
+
+def relative_motion_test(ps: ParticleSet, nlist: NeighbourList, skin: float,
+                         x: np.ndarray | None = None, y: np.ndarray | None = None) -> bool:
+    """The full test of ``list_is_stale`` (the displacement boxes of the motion cells)
+    over the held particles at ps.x, ps.y or ``x``, ``y`` [m] (n_total,): True if the
+    list may miss a pair. If not, remembers these positions and the extent for
+    ``quick_list_verdict``."""
+    n = ps.n_total
+    x = ps.x if x is None else x
+    y = ps.y if y is None else y
+    extent = _relative_motion_extent(x, y, ps.xb, ps.yb, n, nlist.motion_cell,
+                                     nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
+                                     skin)
+    if extent > skin:
+        return True
+    checked = nlist.checked_xy
+    if checked is None:
+        checked = nlist.checked_xy = np.empty((2, len(nlist.motion_cell)))
+    checked[0, :n] = x[:n]
+    checked[1, :n] = y[:n]
+    nlist.checked_extent = extent
+    return False
+
+
 def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float,
                   x: np.ndarray | None = None, y: np.ndarray | None = None) -> bool:
     """True if the Verlet list may miss a pair within the support, judged from the
@@ -658,30 +719,8 @@ def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float,
     these positions of the held particles instead of ps.x, ps.y (the solver's
     look-ahead to the end of a step). Every rank must take the same decision:
     combine the results with a maximum over ranks. See the module docstring for the
-    test and why it is exact."""
-    n = ps.n_total
-    x = ps.x if x is None else x
-    y = ps.y if y is None else y
-    d2 = max_displacement2(x, y, ps.xb, ps.yb, n)
-    if 4.0 * d2 <= skin * skin:
-        return False  # the usual test passes: nothing can have come in
-    if d2 > skin * skin:
-        return True  # far pairs, and the cell grid must still locate every particle
-    # since the last full test every particle moved at most sqrt(moved2): while the
-    # bound of the module docstring holds, that test would pass again
-    checked = nlist.checked_xy
-    if checked is not None:
-        moved2 = max_displacement2(x, y, checked[0], checked[1], n)
-        if nlist.checked_extent + 2.0 * math.sqrt(2.0 * moved2) <= skin:
-            return False
-    extent = _relative_motion_extent(x, y, ps.xb, ps.yb, n, nlist.motion_cell,
-                                     nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
-                                     skin)
-    if extent > skin:
-        return True
-    if checked is None:
-        checked = nlist.checked_xy = np.empty((2, len(nlist.motion_cell)))
-    checked[0, :n] = x[:n]
-    checked[1, :n] = y[:n]
-    nlist.checked_extent = extent
-    return False
+    test and why it is exact: ``quick_list_verdict``, then if need be
+    ``relative_motion_test``."""
+    d2, moved2 = motion_bounds(ps, nlist, ps.n_total, x, y)
+    verdict = quick_list_verdict(d2, moved2, nlist.checked_extent, skin)
+    return relative_motion_test(ps, nlist, skin, x, y) if verdict is None else verdict

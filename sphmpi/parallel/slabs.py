@@ -480,7 +480,8 @@ class SlabDomain:
         self._mirror_lists.append((src, n, flip_x))
 
     def exchange_ghosts(self, ps: ParticleSet) -> None:
-        """Refresh ghost positions, predicted velocities and densities (every step).
+        """Refresh ghost positions, predicted velocities and densities (every step):
+        ``start_ghost_refresh`` then ``finish_ghost_refresh``.
 
         Both faces at once, with the persistent requests made at the rebuild (one
         Startall, one wait). In a run the caches are cold when the refresh comes (the
@@ -488,18 +489,33 @@ class SlabDomain:
         than in a loop of their own: one Sendrecv after the other 32-38 us a call,
         Irecv/Isend and one wait 17-22 us, and persistent requests take a few us off a
         cold call (medians of 4 runs 31.6 -> 24.5 us; benchmarks/NOTES.md 21, 22)."""
+        self.start_ghost_refresh(ps)
+        self.finish_ghost_refresh(ps)
+
+    def start_ghost_refresh(self, ps: ParticleSet) -> None:
+        """Pack and send this rank's rows of the neighbours' ghosts, and post the
+        receives of its own: work that needs no ghost (the solver's first list test)
+        can run while the rows travel. ``finish_ghost_refresh`` completes it."""
+        if not self._step_requests:
+            return
+        t0 = MPI.Wtime()
+        arrays = [getattr(ps, f) for f in GHOST_STEP_FLOATS]
+        for idx, sbuf, (dest, _) in zip(self._send_idx, self._send_buf, self._faces):
+            if dest != MPI.PROC_NULL:
+                pack_rows(idx, sbuf, *arrays)
+        MPI.Prequest.Startall(self._step_requests)
+        self.comm_seconds += MPI.Wtime() - t0
+
+    def finish_ghost_refresh(self, ps: ParticleSet) -> None:
+        """Wait for the neighbours' rows, write them into the ghosts, then refresh the
+        mirror ghosts from their (owned or ghost) sources."""
         if not self._step_requests and not self._mirror_lists:
             return  # one rank, no symmetry plane: nothing to refresh
         t0 = MPI.Wtime()
         arrays = [getattr(ps, f) for f in GHOST_STEP_FLOATS]
-        faces = self._faces
-        for idx, sbuf, (dest, _) in zip(self._send_idx, self._send_buf, faces):
-            if dest != MPI.PROC_NULL:
-                pack_rows(idx, sbuf, *arrays)
         if self._step_requests:
-            MPI.Prequest.Startall(self._step_requests)
             MPI.Request.Waitall(self._step_requests)
-        for rbuf, sl, (_, src) in zip(self._recv_buf, self._recv_slices, faces):
+        for rbuf, sl, (_, src) in zip(self._recv_buf, self._recv_slices, self._faces):
             if src != MPI.PROC_NULL:
                 unpack_rows(sl.start, rbuf, *arrays)
         for src, start, flip_x in self._mirror_lists:
