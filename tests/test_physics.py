@@ -438,7 +438,8 @@ def test_skin_pairs_skipped_or_zeroed_give_the_same_rates_bit_for_bit(name: str)
 
 def test_skin_pair_tuner_keeps_the_faster_choice() -> None:
     """SkinPairTuner tries the other choice every ``every``-th call and keeps it only
-    if it is faster than the median of the recent calls by more than the margin."""
+    if it is faster than the median of the recent calls by more than the margin; a
+    trial that loses doubles the interval to the next, up to ``max_every``."""
     def drive(tuner: SkinPairTuner, cost: dict[bool, float], calls: int) -> list[bool]:
         chosen = []
         for _ in range(calls):
@@ -447,9 +448,12 @@ def test_skin_pair_tuner_keeps_the_faster_choice() -> None:
             tuner.record(cost[skip])
         return chosen
 
-    slower_alternative = SkinPairTuner(skip=True, every=5, window=4)
+    slower_alternative = SkinPairTuner(skip=True, every=5, window=4, max_every=5)
     chosen = drive(slower_alternative, {True: 1.0, False: 1.2}, 40)
     assert slower_alternative.skip and chosen.count(False) == 8  # tried, not kept
+    backing_off = SkinPairTuner(skip=True, every=5, window=4, max_every=20)
+    chosen = drive(backing_off, {True: 1.0, False: 1.2}, 80)
+    assert [k for k, c in enumerate(chosen) if not c] == [4, 14, 34, 54, 74]
     faster_alternative = SkinPairTuner(skip=True, every=5, window=4)
     chosen = drive(faster_alternative, {True: 1.0, False: 0.8}, 40)
     assert not faster_alternative.skip and chosen[:4] == [True] * 4 and chosen[4] is False

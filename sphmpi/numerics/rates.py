@@ -88,26 +88,33 @@ class SkinPairTuner:
     paper's 1.3 dL: half the list; 1.54x faster), evaluating them with f = 0 pays
     in the disordered liquid of a collapse (Wendland C2 at 2.6 dL, default scene:
     the symplectic step's two passes 1.26-1.49x faster late in the collapse, while
-    on the lattice skipping is 1.15x faster); benchmarks/NOTES.md, item 17. So
-    every ``every``-th call is made the
-    other way, and its time per listed pair is compared with the median of the
-    last calls: if it is faster by more than ``margin``, it becomes the choice. A
-    trial slowed by the machine only keeps the current choice until the next one.
+    on the lattice skipping is 1.15x faster); benchmarks/NOTES.md, item 17. So the
+    ``every``-th call is made the other way, and its time per listed pair is compared
+    with the median of the last calls: if it is faster by more than ``margin``, it
+    becomes the choice, and the next trial comes ``every`` calls later. A trial that
+    loses doubles the interval to the next one, up to ``max_every``: a trial costs
+    what the slower way costs more (1.54x on the paper's lattice, 2% of the pair
+    passes at one trial in 25 calls, 0.5% at one in 100), and the liquid changes
+    over hundreds of steps, not tens. A trial slowed by the machine only keeps the
+    current choice until the next one.
     """
 
     def __init__(self, skip: bool = True, every: int = 25, window: int = 12,
-                 margin: float = 0.03) -> None:
+                 margin: float = 0.03, max_every: int = 100) -> None:
         self.skip = skip
         self.every = every
+        self.max_every = max(max_every, every)
         self.margin = margin
         #: seconds per listed pair of the last calls made the chosen way
         self._recent: deque[float] = deque(maxlen=window)
         self._calls = 0
+        self._interval = every
+        self._next_trial = every - 1  # the call index of the next trial
         self._trial = False
 
     def choose(self) -> bool:
         """``skip_skin`` for the next call (then :meth:`record` its time)."""
-        self._trial = (self._calls % self.every == self.every - 1
+        self._trial = (self._calls >= self._next_trial
                        and 2 * len(self._recent) >= self._recent.maxlen)
         return (not self.skip) if self._trial else self.skip
 
@@ -119,6 +126,10 @@ class SkinPairTuner:
             if seconds_per_pair < (1.0 - self.margin) * recent[len(recent) // 2]:
                 self.skip = not self.skip
                 self._recent.clear()
+                self._interval = self.every
+            else:
+                self._interval = min(2 * self._interval, self.max_every)
+            self._next_trial = self._calls - 1 + self._interval
             return
         self._recent.append(seconds_per_pair)
 
