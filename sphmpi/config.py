@@ -151,7 +151,7 @@ class ParallelConfig:
     """Slab decomposition: slab axis and the load-imbalance that triggers re-balancing."""
 
     axis: str = "x"
-    rebalance_threshold: float = 0.1
+    rebalance_threshold: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -303,8 +303,8 @@ OPTIONS: dict[str, dict[str, Option]] = {
     "parallel": {
         "axis": Option("", 'must be "x" or "y"', lambda v: v in ("x", "y")),
         "rebalance_threshold": Option(
-            "1", "must be in (0, 10] (0.1 = re-balance when a rank's work, listed pairs + 2 per "
-            "particle, is 10% above the mean)",
+            "1", "must be in (0, 10] (0.03 = re-balance when a rank's work, listed pairs + 2 "
+            "per particle, is 3% above the mean)",
             lambda v: _pos(v) and v <= 10),
     },
 }

@@ -233,7 +233,7 @@ def test_order_only_keys_do_not_change_a_case() -> None:
     text = SMOKE.read_text()
     default = load_campaign(SMOKE).cases
     tuned = parse_campaign(text + '[sph]\nskin = 0.6\n[parallel]\naxis = "y"\n'
-                           'rebalance_threshold = 0.03\n').cases
+                           'rebalance_threshold = 0.1\n').cases
     assert [c.id for c in tuned] == [c.id for c in default]
     assert default[0].matches(tuned[0].config.to_dict()) == ""
     other = parse_campaign(text + "[sph]\nalpha = 0.2\n").cases
