@@ -141,6 +141,13 @@ class RunState:
     instability: dict | None = None
 
 
+#: the void test's work (diagnostics(), every output.every steps) per owned particle
+#: within reach of a void point, in listed pairs (at the symplectic step's cost of
+#: a pair) per output step: 30-38 over the whole default collapse at R0/dL 40
+#: (benchmarks/NOTES.md 25). Without it the rank that holds the cavity does all of
+#: the void test, 1.5 ms an output step against 0.1 ms on the other.
+VOID_WORK_IN_PAIRS = 35.0
+
 #: phases of the time loop, timed on every rank for summary.json "timing" (as LAMMPS's
 #: "MPI task timing breakdown"): integrate (kick, drift, mirror reflection), neighbour
 #: (displacement check and, when due, migration, re-balancing, sort, halo and list
@@ -187,6 +194,10 @@ class Simulation:
         #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
         #: they stray up to the skin out of it (numerics.neighbours.list_is_stale)
         self._reach = self.geo.max_support + self.geo.skin
+        #: squared distance [m^2] from the cavity centre within which a particle enters
+        #: the void test (the void points' farthest, plus a support)
+        self._void_reach2 = (float(np.hypot(g.void_x, g.void_y).max(initial=0.0))
+                             + self.geo.max_support) ** 2
         #: the pair loop's treatment of the listed pairs in the skin, one tuner per kind
         #: of pass, keyed (continuity, momentum): timed choices, the same results
         self._skin_tuners = {(c, m): SkinPairTuner() for c in (False, True)
@@ -367,12 +378,25 @@ class Simulation:
         ps, geo, dom = self.ps, self.geo, self.domain
         self._check_positions()
         old = getattr(self, "nlist", None)  # None at the first build: count particles
-        dom.rebalance_if_needed(ps, None if old is None else particle_work(
-            old.pair_start, ps.n_local, PARTICLE_WORK_IN_PAIRS))
+        dom.rebalance_if_needed(ps, None if old is None else self._particle_work(
+            old.pair_start))
         dom.migrate(ps)
         sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)
         return build_neighbour_list(ps, geo.support, geo.skin, sort=False, refined=geo.refined)
+
+    def _particle_work(self, pair_start: np.ndarray) -> np.ndarray:
+        """Each owned particle's work per step in listed pairs, for the load balance
+        (shape (n_local,)): its row of the list (``pair_start``) plus
+        PARTICLE_WORK_IN_PAIRS, plus VOID_WORK_IN_PAIRS / output.every if it lies
+        within a support of the disc of void points (it enters the void test of
+        diagnostics(); where the wall cuts the disc, a few particles below it are
+        counted too)."""
+        ps, nl = self.ps, self.ps.n_local
+        work = particle_work(pair_start, nl, PARTICLE_WORK_IN_PAIRS)
+        x, y = ps.x[:nl], ps.y[:nl]
+        work[x * x + y * y < self._void_reach2] += VOID_WORK_IN_PAIRS / self.cfg.output.every
+        return work
 
     def _worst_liquid(self, score: np.ndarray) -> tuple[float, float, float, int]:
         """(score, x [m], y [m], pid) of the owned liquid particle with the largest

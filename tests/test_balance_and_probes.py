@@ -1,7 +1,7 @@
 """Load balance by work, the image map of owned particles and the capped void test.
 
 - ``balanced_cuts`` splits the total work, not the particle count (unit work:
-  the same cuts as equal counts);
+  the same cuts as equal counts); the particles the void test sums carry its work;
 - ``SlabDomain.image_of`` maps every mirror ghost to the owned particle it
   images, so probe sums over owned particles and their images need no density
   exchange;
@@ -47,6 +47,27 @@ def test_weighted_cuts_split_the_work() -> None:
 def test_particle_work_is_row_length_plus_per_particle() -> None:
     pair_start = np.array([0, 3, 3, 7, 9, 12])  # 4 owned rows, then a ghost row
     assert np.array_equal(particle_work(pair_start, 4, 2.0), [5.0, 2.0, 6.0, 4.0])
+
+
+def test_void_test_work_falls_on_the_particles_it_sums(quarter) -> None:
+    """Simulation._particle_work adds VOID_WORK_IN_PAIRS / output.every to the owned
+    particles within a support of a void point (those fluid_fraction_at_points
+    sums), and nothing to the others."""
+    from sphmpi.solver import VOID_WORK_IN_PAIRS
+
+    sim = quarter
+    ps, g, nl = sim.ps, sim.grids, sim.ps.n_local
+    rows = particle_work(sim.nlist.pair_start, nl, 2.0)
+    extra = sim._particle_work(sim.nlist.pair_start) - rows
+    gap = np.full(nl, np.inf)  # each particle's distance to the nearest void point
+    for vx, vy in zip(g.void_x, g.void_y):
+        np.minimum(gap, np.hypot(ps.x[:nl] - vx, ps.y[:nl] - vy), out=gap)
+    support = sim.geo.max_support
+    summed, beyond = gap < support, gap > support + 2.0 * sim.geo.dl
+    assert summed.sum() > 50 and beyond.sum() > 50
+    share = VOID_WORK_IN_PAIRS / sim.cfg.output.every
+    assert np.all(extra[summed] == share)
+    assert np.all(extra[beyond] == 0.0)
 
 
 @pytest.fixture(scope="module")
