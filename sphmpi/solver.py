@@ -56,7 +56,8 @@ from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_
                                         kick_half_drift, liquid_out_of_bounds,
                                         reflect_at_plane, velocity_kick)
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, motion_bounds,
-                                        quick_list_verdict, relative_motion_test,
+                                        quick_list_verdict, relative_motion_extent,
+                                        relative_motion_test, remember_full_test,
                                         sort_owned_by_cell)
 from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
                                    update_eos)
@@ -479,8 +480,8 @@ class Simulation:
         bounds[2] = bounds[5] = nlist.checked_extent
         bounds[3] = bounds[4] = math.inf
         if lookahead_dt is not None:
-            bounds[3], bounds[4] = motion_bounds(
-                ps, nlist, nl, *self._end_of_step_positions(lookahead_dt, nl))
+            owned_end = self._end_of_step_positions(lookahead_dt, nl)
+            bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
         dom.reduce_in_place(bounds, MPI.MAX)
         stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin)
         stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin)
@@ -489,10 +490,11 @@ class Simulation:
         t3 = clock()
         if stale is None:
             # the full test, and the look-ahead again from the positions it remembers
+            # (a rank whose test passed while another's failed remembers it, but the
+            # list is then rebuilt, which forgets every test)
             bounds[0] = relative_motion_test(ps, nlist, skin)
             if lookahead_dt is not None:
-                bounds[3], bounds[4] = motion_bounds(
-                    ps, nlist, nl, *self._end_of_step_positions(lookahead_dt, nl))
+                bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
                 bounds[5] = nlist.checked_extent
             dom.reduce_in_place(bounds, MPI.MAX)
             stale = bool(bounds[0])
@@ -500,8 +502,12 @@ class Simulation:
         if lookahead_dt is None or stale:
             stale_at_end = True
         elif stale_at_end is None:
-            stale_at_end = self._agree(relative_motion_test(
-                ps, nlist, skin, *self._end_of_step_positions(lookahead_dt)))
+            # remembered only if every rank's passed: no rebuild follows a failure here
+            x_end, y_end = self._end_of_step_positions(lookahead_dt)
+            extent = relative_motion_extent(ps, nlist, skin, x_end, y_end)
+            stale_at_end = self._agree(extent > skin)
+            if not stale_at_end:
+                remember_full_test(ps, nlist, x_end, y_end, extent)
         if stale:
             self.nlist = self._rebuild()
             self.state.n_rebuilds += 1

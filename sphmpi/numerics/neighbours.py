@@ -688,26 +688,44 @@ def quick_list_verdict(d2: float, moved2: float, checked_extent: float,
     return None
 
 
-def relative_motion_test(ps: ParticleSet, nlist: NeighbourList, skin: float,
-                         x: np.ndarray | None = None, y: np.ndarray | None = None) -> bool:
-    """The full test of ``list_is_stale`` (the displacement boxes of the motion cells)
-    over the held particles at ps.x, ps.y or ``x``, ``y`` [m] (n_total,): True if the
-    list may miss a pair. If not, remembers these positions and the extent for
-    ``quick_list_verdict``."""
-    n = ps.n_total
+def relative_motion_extent(ps: ParticleSet, nlist: NeighbourList, skin: float,
+                           x: np.ndarray | None = None, y: np.ndarray | None = None
+                           ) -> float:
+    """The full test's bound [m] (the displacement boxes of the motion cells) over the
+    held particles at ps.x, ps.y or ``x``, ``y`` [m] (n_total,): the list may miss a
+    pair if it exceeds ``skin`` [m]. Remembers nothing (``remember_full_test``)."""
     x = ps.x if x is None else x
     y = ps.y if y is None else y
-    extent = _relative_motion_extent(x, y, ps.xb, ps.yb, n, nlist.motion_cell,
-                                     nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
-                                     skin)
-    if extent > skin:
-        return True
+    return _relative_motion_extent(x, y, ps.xb, ps.yb, ps.n_total, nlist.motion_cell,
+                                   nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
+                                   skin)
+
+
+def remember_full_test(ps: ParticleSet, nlist: NeighbourList, x: np.ndarray,
+                       y: np.ndarray, extent: float) -> None:
+    """Keep the held particles' positions ``x``, ``y`` [m] and the ``extent`` [m] of a
+    full test that passed, for ``quick_list_verdict``. With several ranks only once
+    every rank's test passed: the maxima over ranks that the solver judges by need
+    every rank to remember the same tests."""
+    n = ps.n_total
     checked = nlist.checked_xy
     if checked is None:
         checked = nlist.checked_xy = np.empty((2, len(nlist.motion_cell)))
     checked[0, :n] = x[:n]
     checked[1, :n] = y[:n]
     nlist.checked_extent = extent
+
+
+def relative_motion_test(ps: ParticleSet, nlist: NeighbourList, skin: float,
+                         x: np.ndarray | None = None, y: np.ndarray | None = None) -> bool:
+    """``relative_motion_extent`` > ``skin``: True if the list may miss a pair; if not,
+    remembers the test (``remember_full_test``)."""
+    x = ps.x if x is None else x
+    y = ps.y if y is None else y
+    extent = relative_motion_extent(ps, nlist, skin, x, y)
+    if extent > skin:
+        return True
+    remember_full_test(ps, nlist, x, y, extent)
     return False
 
 
