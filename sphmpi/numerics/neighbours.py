@@ -278,14 +278,15 @@ def _candidate_bound(cells, n_local, ostart, gstart, ncx, ncy, near=None) -> int
 
 
 @njit(cache=True, inline="always")
-def _keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi, r2max_t):
-    """Candidate j goes in the list: r^2 < r2max and not a boundary-boundary pair.
-    With ``level`` (not None) r2max is that of the pair class: r2max_t[lvi + level[j]]."""
+def _keep(xi, yi, ri, j, x, y, half_radius):
+    """Candidate j goes in the list: its distance to (xi, yi) [m] is below the pair's
+    list radius ri + half_radius[j], where ri is particle i's half list radius and
+    ``half_radius`` one of the arrays of ``pair_half_radii`` (that of i's kind: a
+    boundary i gets -inf for boundary j, a radius clamped to 0, no pair)."""
     ddx = xi - x[j]
     ddy = yi - y[j]
-    if level is not None:
-        r2max = r2max_t[lvi + level[j]]
-    return (ddx * ddx + ddy * ddy < r2max) & (liquid_i | (kind[j] == LIQUID))
+    r = max(ri + half_radius[j], 0.0)
+    return ddx * ddx + ddy * ddy < r * r
 
 
 def list_radii(support: float, skin: float) -> tuple[float, float, float]:
@@ -294,49 +295,70 @@ def list_radii(support: float, skin: float) -> tuple[float, float, float]:
     return tuple(support * c + skin for c in PAIR_CLASS_SCALE)  # type: ignore[return-value]
 
 
+@njit(cache=True)
+def _fill_half_radii(kind, level, n, radius_t, half_liquid, half_boundary) -> None:
+    for j in range(n):
+        lv = 0 if level is None else level[j]
+        half_liquid[j] = 0.5 * radius_t[2 * lv]
+        half_boundary[j] = half_liquid[j] if kind[j] == LIQUID else -np.inf
+
+
+def pair_half_radii(ps: ParticleSet, support: float, skin: float,
+                    refined: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Half list radii [m] (n_total,) of the held particles, for a liquid and for a
+    boundary partner: a pair (i, j) is listed within half_liquid[i] + half[j], with
+    half = half_liquid if i is liquid, else half_boundary (-inf on boundary
+    particles: boundary-boundary pairs never act on the liquid).
+
+    half_liquid[j] is half the list radius of the pair of two particles of j's level
+    (``list_radii``, classes 0 and 2), and the class-1 radius 1.5 support + skin is
+    the mean of those two, so the sum gives every pair class's radius (classes 0 and
+    2 bit for bit; class 1 to an ulp). Two loads and an add per candidate, instead of
+    the level's and kind's loads and a class table's look-up: the list build 1.45x
+    faster on the TTS scene (benchmarks/NOTES.md 26)."""
+    n = ps.n_total
+    half_liquid, half_boundary = np.empty(n), np.empty(n)
+    _fill_half_radii(ps.kind, ps.level if refined else None, n,
+                     list_radii(support, skin), half_liquid, half_boundary)
+    return half_liquid, half_boundary
+
+
 @njit(cache=True, error_model="numpy")
 def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, gindex, ncx, ncy,
-                      radius, pair_start, pair_j, level=None, radius_t=(0.0, 0.0, 0.0),
-                      near=None) -> int:
+                      half_liquid, half_boundary, pair_start, pair_j, near=None) -> int:
     """Fill the half list when the owned particles are sorted by cell; returns its length.
 
     Owned i in cell c, with the stencil half-width w = 1 (2 in cells flagged by
     ``near``): owned j in [i+1, ostart[c+w+1]) and, in each of the w rows above,
     [ostart[c+dy ncx-w], ostart[c+dy ncx+w+1]), then the ghosts of the
-    (2w+1)^2 cells around c; pair kept iff |x_i - x_j|^2 < radius^2 and (i or j
-    liquid). The grid has w_max empty margin columns on the right (make_grid), so
-    the cells to the right and the rows above exist; a particle rounded into a
-    left margin column reads empty margin cells of the row below as its left
-    neighbours. pair_j must hold ``_candidate_bound`` entries (every candidate
-    is written, and kept by advancing k by 1 if accepted: no branch). With
-    ``level`` the radius is that of each pair's class, ``radius_t`` (list_radii),
-    and ``near`` must flag the cells within two of a coarse particle.
+    (2w+1)^2 cells around c; pair kept iff |x_i - x_j| is below its list radius
+    (``_keep``, ``pair_half_radii``: none between two boundary particles). The grid
+    has w_max empty margin columns on the right (make_grid), so the cells to the
+    right and the rows above exist; a particle rounded into a left margin column
+    reads empty margin cells of the row below as its left neighbours. pair_j must
+    hold ``_candidate_bound`` entries (every candidate is written, and kept by
+    advancing k by 1 if accepted: no branch). With two levels ``near`` must flag
+    the cells within two of a coarse particle.
     """
-    r2max = radius * radius
-    r2max_t = (radius_t[0] ** 2, radius_t[1] ** 2, radius_t[2] ** 2)
-    lvi = 0
     k = 0
     for i in range(n_local):
         pair_start[i] = k
         c = cells[i]
         xi = x[i]
         yi = y[i]
-        liquid_i = kind[i] == LIQUID
-        if level is not None:
-            lvi = level[i]
+        ri = half_liquid[i]
+        half = half_liquid if kind[i] == LIQUID else half_boundary
         w = _reach_of(near, c)
         # owned, same row (rest of own cell and the w cells to the right), then the
         # w rows above
         for j in range(i + 1, ostart[c + w + 1]):
             pair_j[k] = j
-            k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
-                                    r2max_t))
+            k += np.int64(_keep(xi, yi, ri, j, x, y, half))
         for dy in range(1, w + 1):
             c0 = c + dy * ncx
             for j in range(ostart[c0 - w], ostart[c0 + w + 1]):
                 pair_j[k] = j
-                k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
-                                    r2max_t))
+                k += np.int64(_keep(xi, yi, ri, j, x, y, half))
         # ghosts of the (2w+1)^2 cells
         if n_total > n_local:
             cy = c // ncx
@@ -348,21 +370,17 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
                 for s in range(gstart[max(c0 - w, 0)], gstart[c0 + w + 1]):
                     j = gindex[s]
                     pair_j[k] = j
-                    k += np.int64(_keep(xi, yi, liquid_i, j, x, y, kind, r2max, level, lvi,
-                                    r2max_t))
+                    k += np.int64(_keep(xi, yi, ri, j, x, y, half))
     for i in range(n_local, n_total + 1):
         pair_start[i] = k
     return k
 
 
 @njit(cache=True)
-def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radius,
-               pair_start, pair_j, fill, level=None, radius_t=(0.0, 0.0, 0.0), near=None):
+def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, half_liquid,
+               half_boundary, pair_start, pair_j, fill, near=None):
     """Count (fill=False) or fill (fill=True) the half pair list (any storage order);
-    ``level``, ``radius_t`` and ``near`` as in ``_half_list_sorted``."""
-    r2max = radius * radius
-    r2max_t = (radius_t[0] ** 2, radius_t[1] ** 2, radius_t[2] ** 2)
-    lvi = 0
+    the radii and ``near`` as in ``_half_list_sorted``."""
     k = 0
     for i in range(n_total):
         if fill:
@@ -373,9 +391,8 @@ def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radi
         xi = x[i]
         yi = y[i]
         ghost_i = i >= n_local
-        boundary_i = kind[i] != LIQUID
-        if level is not None:
-            lvi = level[i]
+        ri = half_liquid[i]
+        half = half_liquid if kind[i] == LIQUID else half_boundary
         w = _reach_of(near, c)
         for dy in range(-w, w + 1):
             ny = cy + dy
@@ -392,12 +409,7 @@ def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, radi
                         continue
                     if ghost_i and j >= n_local:
                         continue
-                    if boundary_i and kind[j] != LIQUID:
-                        continue
-                    ddx = xi - x[j]
-                    ddy = yi - y[j]
-                    r2m = r2max if level is None else r2max_t[lvi + level[j]]
-                    if ddx * ddx + ddy * ddy < r2m:
+                    if _keep(xi, yi, ri, j, x, y, half):
                         if fill:
                             pair_j[k] = j
                         k += 1
@@ -514,7 +526,6 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
     """
     radius_t = list_radii(support, skin)
     radius = radius_t[0]
-    level = ps.level if refined else None
     grid, cells = make_grid(ps, radius, _margin(refined))
     nl = ps.n_local
     n = ps.n_total
@@ -527,24 +538,25 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
         order = _stable_cell_order(cells, nl, ncell)
         _permute_owned(ps, order)
         cells[:nl] = cells[:nl][order]
+    half_liquid, half_boundary = pair_half_radii(ps, support, skin, refined)
     if sort or _is_sorted(cells, nl):
         grid.cell_start, grid.cell_index, ostart, gstart, gindex = _index_sorted(
             cells, n, nl, ncell)
         cap = _candidate_bound(cells, nl, ostart, gstart, grid.ncx, grid.ncy, grid.near)
         buf = np.empty(cap + 1, dtype=_pair_dtype(n))
         count = _half_list_sorted(ps.x, ps.y, ps.kind, n, nl, cells, ostart, gstart, gindex,
-                                  grid.ncx, grid.ncy, radius, pair_start, buf, level,
-                                  radius_t, grid.near)
+                                  grid.ncx, grid.ncy, half_liquid, half_boundary, pair_start,
+                                  buf, grid.near)
         pair_j = buf[:count]
     else:
         grid.cell_start, grid.cell_index = counting_sort(cells, n, ncell)
         dummy = np.empty(0, dtype=_pair_dtype(n))
         count = _half_list(ps.x, ps.y, ps.kind, n, nl, cells, grid.cell_start,
-                           grid.cell_index, grid.ncx, grid.ncy, radius, pair_start, dummy,
-                           False, level, radius_t, grid.near)
+                           grid.cell_index, grid.ncx, grid.ncy, half_liquid, half_boundary,
+                           pair_start, dummy, False, grid.near)
         pair_j = np.empty(count, dtype=_pair_dtype(n))
         _half_list(ps.x, ps.y, ps.kind, n, nl, cells, grid.cell_start, grid.cell_index,
-                   grid.ncx, grid.ncy, radius, pair_start, pair_j, True, level, radius_t,
+                   grid.ncx, grid.ncy, half_liquid, half_boundary, pair_start, pair_j, True,
                    grid.near)
     ps.xb[:n] = ps.x[:n]
     ps.yb[:n] = ps.y[:n]
