@@ -55,10 +55,11 @@ from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_
                                         final_kick, half_drift_positions, kick_drift,
                                         kick_half_drift, liquid_out_of_bounds,
                                         reflect_at_plane, velocity_kick)
-from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, motion_bounds,
-                                        quick_list_verdict, relative_motion_extent,
-                                        relative_motion_test, remember_full_test,
-                                        sort_owned_by_cell)
+from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, max_motion,
+                                        motion_bounds, quick_list_verdict,
+                                        relative_motion_extent, relative_motion_test,
+                                        remember_full_test, sort_owned_by_cell,
+                                        stencil_rings)
 from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
                                    update_eos)
 from sphmpi.numerics.wall import AdamiWall
@@ -193,8 +194,13 @@ class Simulation:
         #: probe's liquid wsum and pw (2 x n_probe): one sum over ranks for all three
         self._diag_share = np.zeros(nv + 2 * npr)
         #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
-        #: they stray up to the skin out of it (numerics.neighbours.list_is_stale)
-        self._reach = self.geo.max_support + self.geo.skin
+        #: they stray up to max_motion out of it (numerics.neighbours.list_is_stale)
+        self._reach = self.geo.max_support + max_motion(self.geo.support, self.geo.skin,
+                                                        self.geo.refined)
+        #: the largest squared displacement [m^2] of a particle since the list's build,
+        #: over all ranks, at the current positions (from the list check's reduction):
+        #: beyond the skin the probes scan one more ring of cells (stencil_rings)
+        self._moved2 = 0.0
         #: squared distance [m^2] from the cavity centre within which a particle enters
         #: the void test (the void points' farthest, plus a support)
         self._void_reach2 = (float(np.hypot(g.void_x, g.void_y).max(initial=0.0))
@@ -311,6 +317,7 @@ class Simulation:
             self.nlist = build_neighbour_list(ps, self.geo.support, self.geo.skin, sort=False,
                                               refined=self.geo.refined)
             ps.x[:nl], ps.y[:nl] = x_now, y_now
+            self._moved2 = math.inf  # until the next check: the probes' widest stencils
             dom.exchange_ghosts(ps)
         else:
             coords = np.concatenate(dom.comm.allgather((ps.x if dom.axis == "x" else ps.y)
@@ -384,6 +391,7 @@ class Simulation:
         dom.migrate(ps)
         sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)
+        self._moved2 = 0.0
         return build_neighbour_list(ps, geo.support, geo.skin, sort=False, refined=geo.refined)
 
     def _particle_work(self, pair_start: np.ndarray) -> np.ndarray:
@@ -483,8 +491,10 @@ class Simulation:
             owned_end = self._end_of_step_positions(lookahead_dt, nl)
             bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
         dom.reduce_in_place(bounds, MPI.MAX)
-        stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin)
-        stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin)
+        stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin, nlist.max_motion)
+        stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin,
+                                          nlist.max_motion)
+        self._moved2 = bounds[0]
         t2 = clock()
         dom.finish_ghost_refresh(ps)
         t3 = clock()
@@ -498,7 +508,8 @@ class Simulation:
                 bounds[5] = nlist.checked_extent
             dom.reduce_in_place(bounds, MPI.MAX)
             stale = bool(bounds[0])
-            stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin)
+            stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin,
+                                              nlist.max_motion)
         if lookahead_dt is None or stale:
             stale_at_end = True
         elif stale_at_end is None:
@@ -590,6 +601,7 @@ class Simulation:
         ph["integrate"] += clock() - t0
         if list_holds_at_end:
             self._refresh_ghosts()
+            self._moved2 = self._step_bounds[3]  # judged at these positions already
         else:
             self._maybe_rebuild()
         t0 = clock()
@@ -662,7 +674,8 @@ class Simulation:
                                  grid.cell_start, grid.cell_index, grid.x0, grid.y0,
                                  grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                                  geo.support, self._void_cap, phi, lo, hi, dom.axis == "x",
-                                 ps.level if geo.refined else None, grid.near)
+                                 ps.level if geo.refined else None, grid.near,
+                                 stencil_rings(self._moved2, geo.skin))
 
     def _probe_share(self, wsum: np.ndarray, pw: np.ndarray) -> None:
         """Add this rank's share of the wall probe's liquid Shepard sums into ``wsum``
@@ -672,7 +685,8 @@ class Simulation:
                             self.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
                             grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                             geo.support, self.cfg.sph.rho0, self.b, wsum, pw,
-                            ps.level if geo.refined else None)
+                            ps.level if geo.refined else None,
+                            stencil_rings(self._moved2, geo.skin))
 
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the

@@ -13,15 +13,17 @@ from sphmpi.config import (AUTO_FINE_RADIUS, Config, ConfigError, estimated_part
                            load_config)
 from sphmpi.diagnostics.probes import fluid_fraction_at_points, liquid_shepard_sums
 from sphmpi.numerics.neighbours import (_candidate_bound, _index_sorted, build_neighbour_list,
-                                       list_radii, make_grid, near_coarse_cells,
+                                       list_is_stale, list_radii, make_grid,
+                                       max_displacement2, near_coarse_cells,
                                        sort_owned_by_cell)
 from sphmpi.numerics.rates import compute_rates, pair_class_constants, update_eos
 from sphmpi.physics.eos import tait_b
-from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
+from sphmpi.physics.kernels import KERNEL_CODES, PAIR_CLASS_SCALE, kernel_w
 from sphmpi.scene.geometry import build_particles, scene_geometry
 from sphmpi.scene.particles import LIQUID, WALL
 from sphmpi.solver import Simulation
-from test_neighbours import SKIN, SUPPORT, _brute_force_pairs, _cloud, _list_pairs
+from test_neighbours import (SKIN, SUPPORT, _brute_force_pairs, _cloud, _collapse_like_motion,
+                            _list_pairs)
 
 WENDLAND = KERNEL_CODES["wendland_c2"]
 
@@ -36,9 +38,10 @@ def _with_levels(ps, seed: int, layout: str = "mixed"):
     return ps
 
 
-def _brute_force_level_pairs(ps) -> set[tuple[int, int]]:
-    """Pairs within the list radius of their class, from the single-radius brute force."""
-    radius = list_radii(SUPPORT, SKIN)
+def _brute_force_level_pairs(ps, radius=None) -> set[tuple[int, int]]:
+    """Pairs within the radius of their class (radius[t]; default the list radii,
+    list_radii), from the single-radius brute force."""
+    radius = list_radii(SUPPORT, SKIN) if radius is None else radius
     lev = dict(zip(ps.pid.tolist(), ps.level.tolist()))
     wide = _brute_force_pairs(ps.x, ps.y, ps.kind, ps.pid, ps.n_local, radius[2])
     pos = {int(p): (ps.x[i], ps.y[i]) for i, p in enumerate(ps.pid)}
@@ -48,6 +51,36 @@ def _brute_force_level_pairs(ps) -> set[tuple[int, int]]:
         if r < radius[lev[a] + lev[b]]:
             out.add((a, b))
     return out
+
+
+@pytest.mark.parametrize("layout", ["mixed", "split"])
+def test_stale_test_with_levels_never_misses_a_pair(layout: str) -> None:
+    """With two levels, list_is_stale False => every pair within its class's support
+    at the moved positions is in the old list (the fine particles' motion cells, and
+    the coarse ones' against everyone's on the wider cells), for the motions of
+    test_neighbours._collapse_like_motion (gentler strains: the coarse cells are
+    wider); some trials kept beyond the skin, some
+    stale for the relative test alone."""
+    supports = tuple(SUPPORT * c for c in PAIR_CLASS_SCALE)
+    rng = np.random.default_rng(12)
+    kept_beyond_skin = stale_by_relative_test = kept = 0
+    for trial in range(120):
+        ps = _with_levels(_cloud(300 + trial, 500, 60, kinds=(LIQUID, WALL)), trial, layout)
+        nl = build_neighbour_list(ps, SUPPORT, SKIN, refined=True)
+        assert nl.coarse_motion is not None
+        old = {(min(int(ps.pid[i]), int(ps.pid[j])), max(int(ps.pid[i]), int(ps.pid[j])))
+               for i, j in _list_pairs(ps, nl)}
+        _collapse_like_motion(ps, rng, trial, strains=(0.001, 0.005, 0.02))
+        d2 = max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total)
+        if list_is_stale(ps, nl, SKIN):
+            stale_by_relative_test += d2 <= nl.max_motion**2
+            continue
+        now = _brute_force_level_pairs(ps, supports)
+        assert now <= old, f"trial {trial}: {len(now - old)} pairs missed"
+        kept += 1
+        kept_beyond_skin += d2 > SKIN**2
+    assert kept >= 10 and kept_beyond_skin >= 2, (kept, kept_beyond_skin)
+    assert stale_by_relative_test >= 10, stale_by_relative_test
 
 
 @pytest.mark.parametrize("sort", [True, False])
@@ -396,3 +429,45 @@ def test_snapshots_carry_the_smoothing_length(tmp_path) -> None:
         assert f["h"].attrs["units"] == "m"
     cfg = load_config(overrides=["scene.resolution=10"])
     np.testing.assert_allclose(np.unique(h), [cfg.h, 2 * cfg.h], rtol=1e-14)
+
+
+@pytest.mark.parametrize(("levels", "gap_in_skins", "move_in_skins", "cell_side"), [
+    # a pair of fine particles in cells two apart on a grid of side support + 2 skins
+    # (the old one): one of support + 2 max_motion must hold them in adjacent cells
+    (0, 2.5, 1.5, SUPPORT + 2 * SKIN),
+    # the same for two coarse particles (supports 2 SUPPORT), on cells of side
+    # 2 SUPPORT + 2 skins
+    (1, 2.5, 1.5, 2 * SUPPORT + 2 * SKIN),
+    # two coarse particles just outside their list radius, alone among fine
+    # particles at rest: only the coarse boxes see them approach
+    (1, 1.2, 0.65, 2 * SUPPORT + 2 * SKIN),
+])
+def test_stale_test_sees_two_particles_approach(levels: int, gap_in_skins: float,
+                                                move_in_skins: float,
+                                                cell_side: float) -> None:
+    """Two particles of one level, gap_in_skins skins beyond their pair's support
+    (outside the list), move towards each other by move_in_skins skins each (less than
+    max_motion): they end within the support, so the list must be stale. The first
+    one sits just left of a boundary of cells of side ``cell_side`` (boundaries at
+    whole multiples of it, make_grid), so that a test on those cells would not
+    compare them. Fine particles at rest lie far away (and give the scene two
+    levels)."""
+    s = SUPPORT * (2.0 if levels else 1.0)
+    xa = 10 * cell_side - 0.01 * SKIN
+    xb_ = xa + s + gap_in_skins * SKIN
+    far = np.linspace(-3e-4, -2e-4, 6)
+    x = np.concatenate([[xa, xb_], far])
+    y = np.concatenate([[0.5 * cell_side, 0.5 * cell_side], np.full(6, 0.5 * cell_side)])
+    ps = make_particles(x, y, kind=np.full(8, LIQUID, dtype=np.int8), n_local=8)
+    ps.level[:] = 0
+    ps.level[:2] = levels
+    nl = build_neighbour_list(ps, SUPPORT, SKIN, refined=True)
+    pids = {(min(int(ps.pid[i]), int(ps.pid[j])), max(int(ps.pid[i]), int(ps.pid[j])))
+            for i, j in _list_pairs(ps, nl)}
+    assert (0, 1) not in pids  # pid = index at the build (make_particles)
+    a, b = np.nonzero(ps.pid == 0)[0][0], np.nonzero(ps.pid == 1)[0][0]
+    ps.x[a] += move_in_skins * SKIN
+    ps.x[b] -= move_in_skins * SKIN
+    assert abs(ps.x[b] - ps.x[a]) < s  # they interact now
+    assert max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) < nl.max_motion**2
+    assert list_is_stale(ps, nl, SKIN)

@@ -14,7 +14,8 @@ import pytest
 
 from conftest import make_particles
 from sphmpi.numerics.neighbours import (build_neighbour_list, list_is_stale, make_grid,
-                                        max_displacement2, sort_owned_by_cell)
+                                        max_displacement2, sort_owned_by_cell,
+                                        stencil_rings)
 from sphmpi.scene.particles import FARFIELD, LIQUID, STATE_FIELDS, WALL, WORK_FIELDS
 
 SUPPORT = 2.6e-5  # m (Wendland C2 at h = 1.3 dL, dL = 10 um)
@@ -223,44 +224,53 @@ def _pid_pairs(ps, nl) -> set[tuple[int, int]]:
             for i, j in _list_pairs(ps, nl)}
 
 
+def _collapse_like_motion(ps, rng, trial: int, strains=(0.003, 0.02, 0.06)) -> None:
+    """Move ps from its build positions: a translation, a rotation and a strain about
+    a random point (the collapse's coherent moves), plus noise, and in every other
+    trial a local sink (particles on either side of a point move towards it by up to
+    0.9 skin: pairs there approach by more than the skin, which only the relative
+    test catches). The strain's scale is one of ``strains``, at random."""
+    x0, y0 = rng.uniform(-1e-4, 1e-4, 2)
+    shift = rng.normal(scale=0.45 * SKIN, size=2)
+    grad = rng.normal(scale=rng.choice(strains), size=(2, 2))
+    noise = rng.choice([0.0, 0.05, 0.3, 0.6]) * SKIN
+    rx, ry = ps.xb - x0, ps.yb - y0
+    ps.x[:] = ps.xb + shift[0] + grad[0, 0] * rx + grad[0, 1] * ry + rng.normal(
+        scale=noise + 1e-30, size=ps.n_total)
+    ps.y[:] = ps.yb + shift[1] + grad[1, 0] * rx + grad[1, 1] * ry + rng.normal(
+        scale=noise + 1e-30, size=ps.n_total)
+    if trial % 2:
+        sx, sy = ps.xb[trial] - ps.xb, ps.yb[trial] - ps.yb  # towards particle `trial`
+        dist = np.hypot(sx, sy) + 1e-30
+        pull = 0.9 * SKIN * np.tanh(dist / (0.1 * SUPPORT)) * np.exp(-(dist / SUPPORT)**2)
+        ps.x[:], ps.y[:] = ps.xb + pull * sx / dist, ps.yb + pull * sy / dist
+
+
 def test_stale_test_never_misses_a_pair() -> None:
     """list_is_stale False => every interacting pair within the support at the moved
-    positions is in the old list. Motions: a translation, a rotation and a strain
-    about a random point (the collapse's coherent moves), plus noise, and in every
-    other trial a local sink (particles on either side of a point move towards it by
-    up to 0.9 skin: pairs there approach by more than the skin, which only the
-    relative test catches). Many trials fail the usual test 2 max |d| <= skin, so the
-    sharper test is exercised, and some are stale for the relative test alone."""
+    positions is in the old list, for the motions of _collapse_like_motion. Many
+    trials fail the usual test 2 max |d| <= skin, and some move a particle beyond
+    the skin, so the sharper test is exercised, and some are stale for the relative
+    test alone."""
     rng = np.random.default_rng(11)
-    kept_beyond_usual = 0
+    kept_beyond_usual = kept_beyond_skin = 0
     stale_by_relative_test = 0
     for trial in range(120):
         ps = _cloud(100 + trial, 600, 80, kinds=(LIQUID, WALL, FARFIELD))
         nl = build_neighbour_list(ps, SUPPORT, SKIN)
         old = _pid_pairs(ps, nl)
-        x0, y0 = rng.uniform(-1e-4, 1e-4, 2)
-        shift = rng.normal(scale=0.45 * SKIN, size=2)
-        grad = rng.normal(scale=rng.choice([0.003, 0.02, 0.06]), size=(2, 2))
-        noise = rng.choice([0.0, 0.05, 0.3, 0.6]) * SKIN
-        rx, ry = ps.x - x0, ps.y - y0
-        ps.x += shift[0] + grad[0, 0] * rx + grad[0, 1] * ry + rng.normal(scale=noise + 1e-30,
-                                                                           size=ps.n_total)
-        ps.y += shift[1] + grad[1, 0] * rx + grad[1, 1] * ry + rng.normal(scale=noise + 1e-30,
-                                                                           size=ps.n_total)
-        if trial % 2:
-            sx, sy = ps.xb[trial] - ps.xb, ps.yb[trial] - ps.yb  # towards particle `trial`
-            dist = np.hypot(sx, sy) + 1e-30
-            pull = 0.9 * SKIN * np.tanh(dist / (0.1 * SUPPORT)) * np.exp(-(dist / SUPPORT)**2)
-            ps.x, ps.y = ps.xb + pull * sx / dist, ps.yb + pull * sy / dist
+        _collapse_like_motion(ps, rng, trial)
+        d2 = max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total)
         if list_is_stale(ps, nl, SKIN):
-            if max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) <= SKIN**2:
+            if d2 <= nl.max_motion**2:
                 stale_by_relative_test += 1
             continue
         now = _brute_force_pairs(ps.x, ps.y, ps.kind, ps.pid, ps.n_local, SUPPORT)
         assert now <= old, f"trial {trial}: {len(now - old)} pairs missed"
-        if 4.0 * max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total) > SKIN**2:
-            kept_beyond_usual += 1
+        kept_beyond_usual += 4.0 * d2 > SKIN**2
+        kept_beyond_skin += d2 > SKIN**2
     assert kept_beyond_usual >= 4, kept_beyond_usual
+    assert kept_beyond_skin >= 2, kept_beyond_skin
     assert stale_by_relative_test >= 20, stale_by_relative_test
 
 
@@ -331,16 +341,22 @@ def test_stale_test_on_translation_and_approach() -> None:
         ps.x[k] += sign * SKIN * ux / norm
         ps.y[k] += sign * SKIN * uy / norm
     assert list_is_stale(ps, nl, SKIN)
-    # a move beyond the skin makes it stale, whatever the motion (a rigid one here)
-    ps.x[:] = ps.xb + 1.001 * SKIN
+    # a rigid move up to max_motion (2 skins here) leaves it valid; beyond it makes
+    # it stale, whatever the motion
+    assert nl.max_motion == pytest.approx(2.0 * SKIN)
+    ps.x[:], ps.y[:] = ps.xb + 0.999 * nl.max_motion, ps.yb
+    assert not list_is_stale(ps, nl, SKIN)
+    ps.x[:] = ps.xb + 1.001 * nl.max_motion
     assert list_is_stale(ps, nl, SKIN)
 
 
 def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
     """While list_is_stale is False, the build's cell grid still holds every particle
-    within the support of a point in the 3 x 3 cells around it: the interpolation at
-    fixed points (void grid, wall probe) equals the brute-force sum. Rigid moves, each
-    the largest that the test lets through."""
+    within the support of a point in the cells around it that the probes scan (3 x 3,
+    one ring more once a particle moved more than the skin: stencil_rings): the
+    interpolation at fixed points (void grid, wall probe) equals the brute-force sum.
+    Rigid moves, each the largest that the test lets through (up to max_motion, 2
+    skins); without the extra ring those beyond the skin miss particles."""
     from sphmpi.diagnostics.probes import fluid_fraction_at_points, liquid_shepard_sums
     from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
 
@@ -353,21 +369,29 @@ def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
     px, py = rng.uniform(-8e-5, 8e-5, 400), rng.uniform(-1.6e-4, 4e-5, 400)
     h = SUPPORT / 2.0
     code = KERNEL_CODES["wendland_c2"]
-    for ang in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):
-        for f in np.linspace(4.0, 0.5, 36):
-            ps.x[:] = ps.xb + f * SKIN * np.cos(ang)
-            ps.y[:] = ps.yb + f * SKIN * np.sin(ang)
-            if not list_is_stale(ps, nl, SKIN):
-                break
-        assert f > 0.5  # beyond the usual test's skin / 2
+
+    def sums(rings: int) -> np.ndarray:
         out = np.zeros((3, len(px)))
         img = np.arange(ps.n_total)
         fluid_fraction_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, img, g.cell_start,
                                  g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, code, h,
-                                 SUPPORT, np.full(len(px), np.inf), out[0])
+                                 SUPPORT, np.full(len(px), np.inf), out[0], rings=rings)
         liquid_shepard_sums(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind, img, g.cell_start,
                             g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, code, h, SUPPORT,
-                            1000.0, 1e8, out[1], out[2])
+                            1000.0, 1e8, out[1], out[2], rings=rings)
+        return out
+
+    missed_without_ring = 0
+    for ang in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):
+        for f in np.linspace(4.0, 0.5, 71):
+            ps.x[:] = ps.xb + f * SKIN * np.cos(ang)
+            ps.y[:] = ps.yb + f * SKIN * np.sin(ang)
+            if not list_is_stale(ps, nl, SKIN):
+                break
+        assert f > 1.5  # beyond the skin: the wider stencil
+        moved2 = max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total)
+        assert stencil_rings(moved2, SKIN) == 1
+        out = sums(stencil_rings(moved2, SKIN))
         r = np.hypot(px[:, None] - ps.x[None, :], py[:, None] - ps.y[None, :])
         inside = r < SUPPORT
         assert inside.sum() > 1000
@@ -375,6 +399,8 @@ def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
         brute = ((ps.m / ps.rho)[None, :] * np.where(inside, w, 0.0)).sum(axis=1)
         np.testing.assert_allclose(out[0], brute, rtol=1e-12, atol=0.0)
         np.testing.assert_allclose(out[1], brute, rtol=1e-12, atol=0.0)  # all liquid
+        missed_without_ring += not np.allclose(sums(0)[0], brute, rtol=1e-12, atol=0.0)
+    assert missed_without_ring >= 4, missed_without_ring
 
 
 def test_max_displacement2() -> None:

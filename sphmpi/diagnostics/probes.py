@@ -101,7 +101,8 @@ def _level_kernel_constants(kernel_code, h, support):
 @njit(cache=True)
 def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_index, x0, y0,
                              size, ncx, ncy, kernel_code, h, support, phi_cap, phi,
-                             lo=-np.inf, hi=np.inf, along_x=True, level=None, near=None):
+                             lo=-np.inf, hi=np.inf, along_x=True, level=None, near=None,
+                             rings=0):
     """Per sample point (gx, gy) [m]: phi = sum (m/rho) W over all particles (the
     fluid fraction of the void test), added into ``phi``.
 
@@ -123,6 +124,8 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
     enters with its own smoothing length h 2^level[j] and support (``h``,
     ``support``: level 0's); ``near`` (the grid's flags, neighbours.near_coarse_cells)
     widens the scan to two cells around the points near a coarse particle.
+    ``rings`` more cells are scanned around every point (neighbours.stencil_rings:
+    1 once the particles may have moved more than the skin since the grid's build).
     """
     s2_l, inv_h_l, cw_l = _level_kernel_constants(kernel_code, h, support)
     s2 = s2_l[0]
@@ -138,9 +141,10 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
         cy = int((py - y0) / size)
         a_phi = 0.0
         cap = phi_cap[g]
-        reach = 1  # the stencil's half-width in cells
-        if near is not None:
-            reach = 2 if near[min(max(cy, 0), ncy - 1) * ncx + min(max(cx, 0), ncx - 1)] else 1
+        reach = 1 + rings  # the stencil's half-width in cells
+        if near is not None and near[min(max(cy, 0), ncy - 1) * ncx + min(max(cx, 0),
+                                                                       ncx - 1)]:
+            reach += 1
         # Most of the void grid lies in the empty cavity: a stencil row's cells are
         # consecutive in the cell order, so one difference of cell_start per row
         # tells an empty stencil (the point adds 0) before the scan.
@@ -194,7 +198,7 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
 @njit(cache=True)
 def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0,
                         size, ncx, ncy, kernel_code, h, support, rho0, b, wsum_liquid,
-                        pw_liquid, level=None):
+                        pw_liquid, level=None, rings=0):
     """Per sample point (gx, gy) [m] of a small patch (the wall probe disc), over the
     liquid: wsum = sum (m/rho) W [-] and pw = sum (m/rho) P W [Pa], added into
     ``wsum_liquid`` and ``pw_liquid``; P is the Tait pressure of rho (``rho0``
@@ -213,8 +217,9 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
     if n_points == 0:
         return
     s2_l, inv_h_l, cw_l = _level_kernel_constants(kernel_code, h, support)
-    # a coarse particle (support 2 h_0-supports) lies within two cells of the points
-    reach = 1 if level is None else 2
+    # a coarse particle (support 2 h_0-supports) lies within two cells of the points;
+    # ``rings`` more as in fluid_fraction_at_points
+    reach = (1 if level is None else 2) + rings
     x_lo, x_hi, y_lo, y_hi = gx[0], gx[0], gy[0], gy[0]
     for g in range(1, n_points):
         x_lo = min(x_lo, gx[g])

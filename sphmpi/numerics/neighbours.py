@@ -43,26 +43,34 @@ support only if their displacements since the build differ by more than the
 skin. The usual test, 2 max_i |d_i| > skin, bounds |d_i - d_j| by
 |d_i| + |d_j|; but the collapse moves whole neighbourhoods together, so the
 difference is much smaller than either. The test used is exact for that bound
-and sharper: the held particles (owned, ghosts, mirrors) are binned at the
-build into "motion cells" of side 2 r_l, each cell keeps the box
-[min, max] of its particles' displacement components, and the list is stale
-if, for a cell and itself or one of its eight neighbours, the largest
-component-wise difference of their boxes exceeds the skin in length, or if
-any particle moved more than the skin. That last bound does two things: pairs
-two or more motion cells apart were at least 2 r_l apart, and 2 skin < r_l +
-skin cannot close that gap (neither can it for pairs that no rank holds
-together, which were at least 2 r_l apart too); and every particle stays within
-the skin of its build position, so the cell grid of side >= r_l = support + skin
-still holds, in the 3 x 3 cells around any point, every particle within the
-support of it (the field probes of ``diagnostics.probes`` rely on that; a first
-version bounded only 2 max |d| by r_l + skin and broke it). On the default collapse
-it rebuilds 35% less often than the usual test, with the same interacting pairs
-(benchmarks/NOTES.md, item 13). After a full test that passed with largest box
-difference E, a particle that moves by at most D widens every
-box by at most D on each side, so every difference by at most 2 sqrt(2) D: while
-E + 2 sqrt(2) D <= skin (D measured from the positions of that test) the full test
-is skipped, with the same decision (item 18: 78 instead of 186-216 us on 52 k
-particles where it runs every step, as at the paper's settings).
+and sharper. The held particles (owned, ghosts, mirrors) are binned at the build
+into "motion cells", each cell keeps the box [min, max] of its particles'
+displacement components, and the list is stale if two boxes that hold a pair the
+list must keep apart differ, component-wise, by more than the skin in length, or
+if any particle moved more than D = ``max_motion`` (2 skins, where the support
+allows). Which boxes: with one level, cells of side L = support + 2 D, each
+against itself and its eight neighbours; particles two or more cells apart were
+at least L apart, and a relative motion of at most 2 D cannot bring them within
+the support. With two levels the fine particles alone on those cells, and every
+pair with a coarse member (supports up to 2 support) on cells of side 2 support +
+2 D, the coarse particles' boxes against everyone's: the strained liquid at the
+cavity is judged over half the distances of a single grid of the coarse side
+(on the TTS scene 290 rebuilds instead of 364 with boxes over cells of side
+2 r_l and D = skin; benchmarks/NOTES.md 26). Why D <= skin + min(skin, s_max / 2):
+pairs that no rank holds together were at least twice the halo width s_max + skin
+apart, and 2 D cannot close that; and the list's cell grid, of side >= r_l, holds
+every particle within the support of a point in the 3 x 3 cells around it while
+particles are within the skin of their build positions, and in the 5 x 5 cells up
+to 2 skins (the field probes of ``diagnostics.probes`` scan one more ring then:
+``stencil_rings``; a first version bounded only 2 max |d| by r_l + skin and broke
+the probes). On the default collapse the relative test rebuilt 35% less often than
+the usual test, with the same interacting pairs (benchmarks/NOTES.md, item 13).
+After a full test that passed with largest box difference E, a particle that moves
+by at most D' widens every box by at most D' on each side, so every difference by
+at most 2 sqrt(2) D': while E + 2 sqrt(2) D' <= skin (D' measured from the
+positions of that test) the full test is skipped, with the same decision (item 18:
+78 instead of 186-216 us on 52 k particles where it runs every step, as at the
+paper's settings).
 """
 
 from __future__ import annotations
@@ -419,6 +427,21 @@ def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, half
 
 
 @dataclass
+class MotionGrid:
+    """Cells of the relative-motion test: ``cell`` (int64, (n_total,)) of each held
+    particle at the build, -1 for those the grid leaves out, on ncx x ncy cells of
+    side ``size`` [m]; ``box`` a scratch (rows, ncx * ncy) for the cells' boxes of
+    displacement components [m] (4 rows, 8 on the coarse grid: all its particles,
+    then the coarse ones alone)."""
+
+    cell: np.ndarray
+    ncx: int
+    ncy: int
+    size: float
+    box: np.ndarray
+
+
+@dataclass
 class NeighbourList:
     """Verlet half list and the cell grid it was built on."""
 
@@ -426,13 +449,14 @@ class NeighbourList:
     pair_j: np.ndarray
     grid: CellGrid
     radius: float
-    #: motion cell (int64, (n_total,)) of each held particle at the build, on a grid
-    #: of side 2 radius with motion_ncx x motion_ncy cells (see list_is_stale)
-    motion_cell: np.ndarray
-    motion_ncx: int
-    motion_ncy: int
-    #: scratch (4, motion_ncx * motion_ncy) for the cells' displacement boxes [m]
-    motion_box: np.ndarray
+    #: the relative-motion test's cells (see list_is_stale): ``motion`` bins the fine
+    #: (level 0) particles, all with one level; with two levels ``coarse_motion`` bins
+    #: every particle on cells twice as wide, for the pairs with a coarse member
+    motion: MotionGrid
+    coarse_motion: MotionGrid | None
+    #: the largest displacement [m] of a particle since the build that the list
+    #: allows (``max_motion``)
+    max_motion: float
     #: positions [m] (2, n_total) of the held particles at the last full relative-motion
     #: test, and that test's largest box difference [m] (inf: none since the build);
     #: see list_is_stale
@@ -560,15 +584,42 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
                    grid.near)
     ps.xb[:n] = ps.x[:n]
     ps.yb[:n] = ps.y[:n]
-    # motion cells of side 2 (support + skin) >= the largest support + 2 skin (the
-    # coarse pairs' 2 support with levels): see list_is_stale
-    motion, _ = make_grid(ps, 2.0 * radius)
-    motion_cell = np.empty(n, dtype=np.int64)
-    cell_of(ps.x, ps.y, n, motion.x0, motion.y0, motion.size, motion.ncx, motion.ncy,
-            motion_cell)
+    motion_allowed = max_motion(support, skin, refined)
+    fine = _motion_grid(ps, support + 2.0 * motion_allowed, 4)
+    coarse = None
+    if refined:
+        fine.cell[:n][ps.level[:n] != 0] = -1
+        coarse = _motion_grid(ps, 2.0 * support + 2.0 * motion_allowed, 8)
     return NeighbourList(pair_start, pair_j, grid, radius_t[2] if refined else radius,
-                         motion_cell, motion.ncx, motion.ncy,
-                         np.empty((4, motion.ncx * motion.ncy)))
+                         fine, coarse, motion_allowed)
+
+
+def max_motion(support: float, skin: float, refined: bool) -> float:
+    """The largest displacement D [m] of any particle since the build for which the
+    list, with the relative-motion test, still holds: skin + min(skin, s_max / 2),
+    s_max the largest pair support (twice ``support`` with two levels). Why each bound
+    (module docstring): pairs that no rank holds together were at least 2 (s_max +
+    skin) apart (the halo width s_max + skin), and 2 D <= s_max + 2 skin keeps them out
+    of the support; the motion cells are sized for D; and up to 2 skins the probes'
+    stencils need one more ring of cells (``stencil_rings``). Twice the skin, not
+    more: wider motion cells bound the relative motion more loosely (on the TTS scene
+    3 skins rebuilt 308 times, 2 skins 290, 1 skin 329; benchmarks/NOTES.md 26)."""
+    s_max = support * (PAIR_CLASS_SCALE[2] if refined else PAIR_CLASS_SCALE[0])
+    return skin + min(skin, 0.5 * s_max)
+
+
+def stencil_rings(moved2: float, skin: float) -> int:
+    """Rings of cells to add around a probe's stencil on the list's grid (cells of side
+    >= support + skin, ``diagnostics.probes``) when the particles have moved up to
+    sqrt(moved2) [m] since the build: 0 within the skin [m], else 1 (enough up to
+    ``max_motion`` <= 2 skins)."""
+    return 0 if moved2 <= skin * skin else 1
+
+
+def _motion_grid(ps: ParticleSet, size: float, rows: int) -> MotionGrid:
+    """Cells of side ``size`` [m] over the held particles, every one in its cell."""
+    g, cell = make_grid(ps, size)
+    return MotionGrid(cell, g.ncx, g.ncy, size, np.empty((rows, g.ncx * g.ncy)))
 
 
 @njit(cache=True, inline="always")
@@ -614,52 +665,76 @@ def max_displacement2(x: np.ndarray, y: np.ndarray, xb: np.ndarray, yb: np.ndarr
 
 
 @njit(cache=True, error_model="numpy")
-def _relative_motion_extent(x, y, xb, yb, n, cell, ncx, ncy, box, skin):
-    """The largest bound [m] on how much the displacements of two held particles in
-    the same or adjacent motion cells differ, from each cell's box of displacement
-    components (kept in ``box``, shape (4, ncx * ncy): no allocation); it stops at the
-    first bound above ``skin`` [m] and returns that one."""
-    lo_x = box[0]
-    hi_x = box[1]
-    lo_y = box[2]
-    hi_y = box[3]
-    lo_x[:] = np.inf
-    hi_x[:] = -np.inf
-    lo_y[:] = np.inf
-    hi_y[:] = -np.inf
+def _fill_boxes(x, y, xb, yb, n, cell, level, box) -> None:
+    """Per cell, the box [min, max] of the displacement components (x - xb, y - yb) [m]
+    of particles 0..n-1 with cell >= 0: box rows 0-3 (min dx, max dx, min dy, max dy);
+    with ``level`` (not None) rows 4-7 the same over the coarse (level 1) ones only."""
+    box[:, :] = np.inf
+    box[1::2, :] = -np.inf
     for i in range(n):
         c = cell[i]
+        if c < 0:
+            continue
         dx = x[i] - xb[i]
         dy = y[i] - yb[i]
-        lo_x[c] = min(lo_x[c], dx)
-        hi_x[c] = max(hi_x[c], dx)
-        lo_y[c] = min(lo_y[c], dy)
-        hi_y[c] = max(hi_y[c], dy)
+        for r in range(0, 8 if level is not None and level[i] != 0 else 4, 4):
+            box[r, c] = min(box[r, c], dx)
+            box[r + 1, c] = max(box[r + 1, c], dx)
+            box[r + 2, c] = min(box[r + 2, c], dy)
+            box[r + 3, c] = max(box[r + 3, c], dy)
+
+
+@njit(cache=True, error_model="numpy")
+def _box_extent(box, a, b, ncx, ncy, symmetric, skin) -> float:
+    """The largest bound [m] on |d_i - d_j| for i in the box set of rows a..a+3 at a
+    cell and j in the set b..b+3 at the same or an adjacent cell: the length of the
+    largest component-wise difference of the two boxes. ``symmetric`` (a == b): the
+    cell and the four neighbours after it, else all nine. Stops at the first bound
+    above ``skin`` [m] and returns that one."""
     s2 = skin * skin
     worst = 0.0
     for cy in range(ncy):
         for cx in range(ncx):
-            a = cy * ncx + cx
-            if lo_x[a] > hi_x[a]:  # empty
+            p = cy * ncx + cx
+            if box[a, p] > box[a + 1, p]:  # empty
                 continue
-            # the cell itself and the four of its eight neighbours after it
-            for k in range(5):
-                ox = (0, 1, -1, 0, 1)[k]
-                oy = (0, 0, 1, 1, 1)[k]
-                bx = cx + ox
-                by = cy + oy
-                if bx < 0 or bx >= ncx or by >= ncy:
+            for k in range(5 if symmetric else 9):
+                if symmetric:
+                    ox = (0, 1, -1, 0, 1)[k]
+                    oy = (0, 0, 1, 1, 1)[k]
+                else:
+                    ox = k % 3 - 1
+                    oy = k // 3 - 1
+                qx = cx + ox
+                qy = cy + oy
+                if qx < 0 or qx >= ncx or qy < 0 or qy >= ncy:
                     continue
-                b = by * ncx + bx
-                if lo_x[b] > hi_x[b]:
+                q = qy * ncx + qx
+                if box[b, q] > box[b + 1, q]:
                     continue
-                ex = max(hi_x[a] - lo_x[b], hi_x[b] - lo_x[a])
-                ey = max(hi_y[a] - lo_y[b], hi_y[b] - lo_y[a])
+                ex = max(box[a + 1, p] - box[b, q], box[b + 1, q] - box[a, p])
+                ey = max(box[a + 3, p] - box[b + 2, q], box[b + 3, q] - box[a + 2, p])
                 e2 = ex * ex + ey * ey
                 if e2 > s2:
                     return math.sqrt(e2)
                 worst = max(worst, e2)
     return math.sqrt(worst)
+
+
+@njit(cache=True, error_model="numpy")
+def _relative_motion_extent(x, y, xb, yb, n, level, cell, ncx, ncy, box, coarse_cell,
+                            coarse_ncx, coarse_ncy, coarse_box, skin):
+    """The full test's bound [m] on how much the displacements of two held particles
+    that the list must keep apart can differ (``relative_motion_extent``): the fine
+    particles' boxes against each other on ``cell``, and with two levels (``level``
+    not None) the coarse particles' boxes against everyone's on ``coarse_cell``; stops
+    at the first bound above ``skin`` [m]."""
+    _fill_boxes(x, y, xb, yb, n, cell, None, box)
+    extent = _box_extent(box, 0, 0, ncx, ncy, True, skin)
+    if level is None or extent > skin:
+        return extent
+    _fill_boxes(x, y, xb, yb, n, coarse_cell, level, coarse_box)
+    return max(extent, _box_extent(coarse_box, 4, 0, coarse_ncx, coarse_ncy, False, skin))
 
 
 def motion_bounds(ps: ParticleSet, nlist: NeighbourList, n: int,
@@ -678,13 +753,13 @@ def motion_bounds(ps: ParticleSet, nlist: NeighbourList, n: int,
 
 
 def quick_list_verdict(d2: float, moved2: float, checked_extent: float,
-                       skin: float) -> bool | None:
+                       skin: float, max_motion: float) -> bool | None:
     """The tests of ``list_is_stale`` that need no relative-motion binning, from
-    ``motion_bounds`` (d2, moved2 [m^2]), the last full test's extent [m] and the skin
-    [m]: False if the usual test 2 max |d| <= skin passes (nothing can have come in)
-    or if the last full test's bound still holds (module docstring); True if some
-    particle moved more than the skin (far pairs, and the cell grid must still locate
-    every particle); None if only ``relative_motion_test`` can tell.
+    ``motion_bounds`` (d2, moved2 [m^2]), the last full test's extent [m], the skin
+    [m] and the list's ``max_motion`` [m]: False if the usual test 2 max |d| <= skin
+    passes (nothing can have come in) or if the last full test's bound still holds
+    (module docstring); True if some particle moved more than max_motion (far pairs);
+    None if only ``relative_motion_test`` can tell.
 
     Ghosts are copies or mirror images of owned particles, held since the same build
     and checked at the same full tests, so they move as far: the maxima of d2, moved2
@@ -693,7 +768,7 @@ def quick_list_verdict(d2: float, moved2: float, checked_extent: float,
     on their way)."""
     if 4.0 * d2 <= skin * skin:
         return False
-    if d2 > skin * skin:
+    if d2 > max_motion * max_motion:
         return True
     if checked_extent + 2.0 * math.sqrt(2.0 * moved2) <= skin:
         return False
@@ -708,9 +783,14 @@ def relative_motion_extent(ps: ParticleSet, nlist: NeighbourList, skin: float,
     pair if it exceeds ``skin`` [m]. Remembers nothing (``remember_full_test``)."""
     x = ps.x if x is None else x
     y = ps.y if y is None else y
-    return _relative_motion_extent(x, y, ps.xb, ps.yb, ps.n_total, nlist.motion_cell,
-                                   nlist.motion_ncx, nlist.motion_ncy, nlist.motion_box,
-                                   skin)
+    fine, coarse = nlist.motion, nlist.coarse_motion
+    if coarse is None:
+        return _relative_motion_extent(x, y, ps.xb, ps.yb, ps.n_total, None, fine.cell,
+                                       fine.ncx, fine.ncy, fine.box, fine.cell, 0, 0,
+                                       fine.box, skin)
+    return _relative_motion_extent(x, y, ps.xb, ps.yb, ps.n_total, ps.level, fine.cell,
+                                   fine.ncx, fine.ncy, fine.box, coarse.cell, coarse.ncx,
+                                   coarse.ncy, coarse.box, skin)
 
 
 def remember_full_test(ps: ParticleSet, nlist: NeighbourList, x: np.ndarray,
@@ -722,7 +802,7 @@ def remember_full_test(ps: ParticleSet, nlist: NeighbourList, x: np.ndarray,
     n = ps.n_total
     checked = nlist.checked_xy
     if checked is None:
-        checked = nlist.checked_xy = np.empty((2, len(nlist.motion_cell)))
+        checked = nlist.checked_xy = np.empty((2, len(nlist.motion.cell)))
     checked[0, :n] = x[:n]
     checked[1, :n] = y[:n]
     nlist.checked_extent = extent
@@ -752,5 +832,5 @@ def list_is_stale(ps: ParticleSet, nlist: NeighbourList, skin: float,
     test and why it is exact: ``quick_list_verdict``, then if need be
     ``relative_motion_test``."""
     d2, moved2 = motion_bounds(ps, nlist, ps.n_total, x, y)
-    verdict = quick_list_verdict(d2, moved2, nlist.checked_extent, skin)
+    verdict = quick_list_verdict(d2, moved2, nlist.checked_extent, skin, nlist.max_motion)
     return relative_motion_test(ps, nlist, skin, x, y) if verdict is None else verdict
