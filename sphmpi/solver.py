@@ -58,8 +58,7 @@ from sphmpi.numerics.integrator import (cfl_limits, cfl_time_step, density_half_
 from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, max_motion,
                                         motion_bounds, quick_list_verdict,
                                         relative_motion_extent, relative_motion_test,
-                                        remember_full_test, sort_owned_by_cell,
-                                        stencil_rings)
+                                        remember_full_test, sort_owned_by_cell)
 from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
                                    update_eos)
 from sphmpi.numerics.wall import AdamiWall
@@ -199,7 +198,7 @@ class Simulation:
                                                         self.geo.refined)
         #: the largest squared displacement [m^2] of a particle since the list's build,
         #: over all ranks, at the current positions (from the list check's reduction):
-        #: beyond the skin the probes scan one more ring of cells (stencil_rings)
+        #: the probes scan that much farther around each point (_probe_reach_moved)
         self._moved2 = 0.0
         #: squared distance [m^2] from the cavity centre within which a particle enters
         #: the void test (the void points' farthest, plus a support)
@@ -675,7 +674,7 @@ class Simulation:
                                  grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                                  geo.support, self._void_cap, phi, lo, hi, dom.axis == "x",
                                  ps.level if geo.refined else None, grid.near,
-                                 stencil_rings(self._moved2, geo.skin))
+                                 self._probe_reach_moved())
 
     def _probe_share(self, wsum: np.ndarray, pw: np.ndarray) -> None:
         """Add this rank's share of the wall probe's liquid Shepard sums into ``wsum``
@@ -685,8 +684,12 @@ class Simulation:
                             self.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
                             grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                             geo.support, self.cfg.sph.rho0, self.b, wsum, pw,
-                            ps.level if geo.refined else None,
-                            stencil_rings(self._moved2, geo.skin))
+                            ps.level if geo.refined else None, self._probe_reach_moved())
+
+    def _probe_reach_moved(self) -> float:
+        """How far [m] a particle may have moved from its place in the list's grid: the
+        largest displacement since the build (at most the list's max_motion)."""
+        return min(math.sqrt(self._moved2), self.nlist.max_motion)
 
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the

@@ -9,13 +9,14 @@ row-major cell order; ghosts stay where they are.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from conftest import make_particles
 from sphmpi.numerics.neighbours import (build_neighbour_list, list_is_stale, make_grid,
-                                        max_displacement2, sort_owned_by_cell,
-                                        stencil_rings)
+                                        max_displacement2, sort_owned_by_cell)
 from sphmpi.scene.particles import FARFIELD, LIQUID, STATE_FIELDS, WALL, WORK_FIELDS
 
 SUPPORT = 2.6e-5  # m (Wendland C2 at h = 1.3 dL, dL = 10 um)
@@ -352,11 +353,11 @@ def test_stale_test_on_translation_and_approach() -> None:
 
 def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
     """While list_is_stale is False, the build's cell grid still holds every particle
-    within the support of a point in the cells around it that the probes scan (3 x 3,
-    one ring more once a particle moved more than the skin: stencil_rings): the
-    interpolation at fixed points (void grid, wall probe) equals the brute-force sum.
-    Rigid moves, each the largest that the test lets through (up to max_motion, 2
-    skins); without the extra ring those beyond the skin miss particles."""
+    within the support of a point in the cells that the probes scan (those within the
+    support plus the largest displacement): the interpolation at fixed points (void
+    grid, wall probe) equals the brute-force sum. Rigid moves, each the largest that
+    the test lets through (up to max_motion, 2 skins); scanning as if nothing had
+    moved, those beyond the skin miss particles."""
     from sphmpi.diagnostics.probes import fluid_fraction_at_points, liquid_shepard_sums
     from sphmpi.physics.kernels import KERNEL_CODES, kernel_w
 
@@ -370,18 +371,18 @@ def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
     h = SUPPORT / 2.0
     code = KERNEL_CODES["wendland_c2"]
 
-    def sums(rings: int) -> np.ndarray:
+    def sums(moved: float) -> np.ndarray:
         out = np.zeros((3, len(px)))
         img = np.arange(ps.n_total)
         fluid_fraction_at_points(px, py, ps.x, ps.y, ps.m, ps.rho, img, g.cell_start,
                                  g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, code, h,
-                                 SUPPORT, np.full(len(px), np.inf), out[0], rings=rings)
+                                 SUPPORT, np.full(len(px), np.inf), out[0], moved=moved)
         liquid_shepard_sums(px, py, ps.x, ps.y, ps.m, ps.rho, ps.kind, img, g.cell_start,
                             g.cell_index, g.x0, g.y0, g.size, g.ncx, g.ncy, code, h, SUPPORT,
-                            1000.0, 1e8, out[1], out[2], rings=rings)
+                            1000.0, 1e8, out[1], out[2], moved=moved)
         return out
 
-    missed_without_ring = 0
+    missed_unmoved = 0
     for ang in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):
         for f in np.linspace(4.0, 0.5, 71):
             ps.x[:] = ps.xb + f * SKIN * np.cos(ang)
@@ -389,9 +390,8 @@ def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
             if not list_is_stale(ps, nl, SKIN):
                 break
         assert f > 1.5  # beyond the skin: the wider stencil
-        moved2 = max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total)
-        assert stencil_rings(moved2, SKIN) == 1
-        out = sums(stencil_rings(moved2, SKIN))
+        moved = math.sqrt(max_displacement2(ps.x, ps.y, ps.xb, ps.yb, ps.n_total))
+        out = sums(moved)
         r = np.hypot(px[:, None] - ps.x[None, :], py[:, None] - ps.y[None, :])
         inside = r < SUPPORT
         assert inside.sum() > 1000
@@ -399,8 +399,8 @@ def test_grid_still_locates_every_particle_while_the_list_is_valid() -> None:
         brute = ((ps.m / ps.rho)[None, :] * np.where(inside, w, 0.0)).sum(axis=1)
         np.testing.assert_allclose(out[0], brute, rtol=1e-12, atol=0.0)
         np.testing.assert_allclose(out[1], brute, rtol=1e-12, atol=0.0)  # all liquid
-        missed_without_ring += not np.allclose(sums(0)[0], brute, rtol=1e-12, atol=0.0)
-    assert missed_without_ring >= 4, missed_without_ring
+        missed_unmoved += not np.allclose(sums(0.0)[0], brute, rtol=1e-12, atol=0.0)
+    assert missed_unmoved >= 4, missed_unmoved
 
 
 def test_max_displacement2() -> None:

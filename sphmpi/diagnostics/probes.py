@@ -102,7 +102,7 @@ def _level_kernel_constants(kernel_code, h, support):
 def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_index, x0, y0,
                              size, ncx, ncy, kernel_code, h, support, phi_cap, phi,
                              lo=-np.inf, hi=np.inf, along_x=True, level=None, near=None,
-                             rings=0):
+                             moved=0.0):
     """Per sample point (gx, gy) [m]: phi = sum (m/rho) W over all particles (the
     fluid fraction of the void test), added into ``phi``.
 
@@ -123,9 +123,10 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
     With ``level`` (the particles' resolution levels; None: one level) particle j
     enters with its own smoothing length h 2^level[j] and support (``h``,
     ``support``: level 0's); ``near`` (the grid's flags, neighbours.near_coarse_cells)
-    widens the scan to two cells around the points near a coarse particle.
-    ``rings`` more cells are scanned around every point (neighbours.stencil_rings:
-    1 once the particles may have moved more than the skin since the grid's build).
+    widens the scan to the coarse support around the points near a coarse particle.
+    ``moved`` [m]: the largest displacement of a particle since the grid's build (at
+    most neighbours.max_motion, 2 skins): each point scans the cells within its
+    support plus ``moved`` of it, those that can hold a particle within its support.
     """
     s2_l, inv_h_l, cw_l = _level_kernel_constants(kernel_code, h, support)
     s2 = s2_l[0]
@@ -137,21 +138,27 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
         c_axis = px if along_x else py
         if c_axis < lo or c_axis >= hi:
             continue
-        cx = int((px - x0) / size)
-        cy = int((py - y0) / size)
+        fx = (px - x0) / size
+        fy = (py - y0) / size
+        cx = int(fx)
+        cy = int(fy)
         a_phi = 0.0
         cap = phi_cap[g]
-        reach = 1 + rings  # the stencil's half-width in cells
+        reach = support  # [m]: a particle's support, plus how far it may have moved
         if near is not None and near[min(max(cy, 0), ncy - 1) * ncx + min(max(cx, 0),
                                                                        ncx - 1)]:
-            reach += 1
+            reach = 2.0 * support
+        reach = (reach + moved) / size  # in cells
+        x_first = max(int(math.floor(fx - reach)), 0)
+        x_last = min(int(math.floor(fx + reach)), ncx - 1)
+        y_first = max(int(math.floor(fy - reach)), 0)
+        y_last = min(int(math.floor(fy + reach)), ncy - 1)
         # Most of the void grid lies in the empty cavity: a stencil row's cells are
         # consecutive in the cell order, so one difference of cell_start per row
         # tells an empty stencil (the point adds 0) before the scan.
-        x_first, x_last = max(cx - reach, 0), min(cx + reach, ncx - 1)
         empty = True
         if x_first <= x_last:
-            for ny in range(max(cy - reach, 0), min(cy + reach + 1, ncy)):
+            for ny in range(y_first, y_last + 1):
                 if cell_start[ny * ncx + x_last + 1] > cell_start[ny * ncx + x_first]:
                     empty = False
                     break
@@ -163,10 +170,10 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
         # order is the same, so a point below its cap gets the full sum bit for bit.
         own = cy * ncx + cx if 0 <= cx < ncx and 0 <= cy < ncy else -1
         for sweep in range(2):
-            for ny in range(max(cy - reach, 0), min(cy + reach + 1, ncy)):
+            for ny in range(y_first, y_last + 1):
                 if a_phi >= cap:
                     break
-                for nx in range(max(cx - reach, 0), min(cx + reach + 1, ncx)):
+                for nx in range(x_first, x_last + 1):
                     if a_phi >= cap:
                         break
                     c = ny * ncx + nx
@@ -198,7 +205,7 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
 @njit(cache=True)
 def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0,
                         size, ncx, ncy, kernel_code, h, support, rho0, b, wsum_liquid,
-                        pw_liquid, level=None, rings=0):
+                        pw_liquid, level=None, moved=0.0):
     """Per sample point (gx, gy) [m] of a small patch (the wall probe disc), over the
     liquid: wsum = sum (m/rho) W [-] and pw = sum (m/rho) P W [Pa], added into
     ``wsum_liquid`` and ``pw_liquid``; P is the Tait pressure of rho (``rho0``
@@ -217,19 +224,19 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
     if n_points == 0:
         return
     s2_l, inv_h_l, cw_l = _level_kernel_constants(kernel_code, h, support)
-    # a coarse particle (support 2 h_0-supports) lies within two cells of the points;
-    # ``rings`` more as in fluid_fraction_at_points
-    reach = (1 if level is None else 2) + rings
+    # a coarse particle's support is 2 h_0-supports; ``moved`` [m] as in
+    # fluid_fraction_at_points
+    reach = (support if level is None else 2.0 * support) + moved
     x_lo, x_hi, y_lo, y_hi = gx[0], gx[0], gy[0], gy[0]
     for g in range(1, n_points):
         x_lo = min(x_lo, gx[g])
         x_hi = max(x_hi, gx[g])
         y_lo = min(y_lo, gy[g])
         y_hi = max(y_hi, gy[g])
-    cx_lo = max(int((x_lo - x0) / size) - reach, 0)
-    cx_hi = min(int((x_hi - x0) / size) + reach, ncx - 1)
-    cy_lo = max(int((y_lo - y0) / size) - reach, 0)
-    cy_hi = min(int((y_hi - y0) / size) + reach, ncy - 1)
+    cx_lo = max(int(math.floor((x_lo - reach - x0) / size)), 0)
+    cx_hi = min(int(math.floor((x_hi + reach - x0) / size)), ncx - 1)
+    cy_lo = max(int(math.floor((y_lo - reach - y0) / size)), 0)
+    cy_hi = min(int(math.floor((y_hi + reach - y0) / size)), ncy - 1)
     for cy in range(cy_lo, cy_hi + 1):
         for cx in range(cx_lo, cx_hi + 1):
             c = cy * ncx + cx

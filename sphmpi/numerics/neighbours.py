@@ -61,9 +61,9 @@ pairs that no rank holds together were at least twice the halo width s_max + ski
 apart, and 2 D cannot close that; and the list's cell grid, of side >= r_l, holds
 every particle within the support of a point in the 3 x 3 cells around it while
 particles are within the skin of their build positions, and in the 5 x 5 cells up
-to 2 skins (the field probes of ``diagnostics.probes`` scan one more ring then:
-``stencil_rings``; a first version bounded only 2 max |d| by r_l + skin and broke
-the probes). On the default collapse the relative test rebuilt 35% less often than
+to 2 skins (the field probes of ``diagnostics.probes`` scan the cells within a
+support plus the largest displacement of each point; a first version bounded only
+2 max |d| by r_l + skin and broke the probes). On the default collapse the relative test rebuilt 35% less often than
 the usual test, with the same interacting pairs (benchmarks/NOTES.md, item 13).
 After a full test that passed with largest box difference E, a particle that moves
 by at most D' widens every box by at most D' on each side, so every difference by
@@ -600,20 +600,14 @@ def max_motion(support: float, skin: float, refined: bool) -> float:
     s_max the largest pair support (twice ``support`` with two levels). Why each bound
     (module docstring): pairs that no rank holds together were at least 2 (s_max +
     skin) apart (the halo width s_max + skin), and 2 D <= s_max + 2 skin keeps them out
-    of the support; the motion cells are sized for D; and up to 2 skins the probes'
-    stencils need one more ring of cells (``stencil_rings``). Twice the skin, not
+    of the support; the motion cells are sized for D; and the near flags of the list's
+    grid (two cells of side >= support + skin) still cover every coarse particle
+    within 2 support of a point (the probes scan support + D around each point).
+    Twice the skin, not
     more: wider motion cells bound the relative motion more loosely (on the TTS scene
     3 skins rebuilt 308 times, 2 skins 290, 1 skin 329; benchmarks/NOTES.md 26)."""
     s_max = support * (PAIR_CLASS_SCALE[2] if refined else PAIR_CLASS_SCALE[0])
     return skin + min(skin, 0.5 * s_max)
-
-
-def stencil_rings(moved2: float, skin: float) -> int:
-    """Rings of cells to add around a probe's stencil on the list's grid (cells of side
-    >= support + skin, ``diagnostics.probes``) when the particles have moved up to
-    sqrt(moved2) [m] since the build: 0 within the skin [m], else 1 (enough up to
-    ``max_motion`` <= 2 skins)."""
-    return 0 if moved2 <= skin * skin else 1
 
 
 def _motion_grid(ps: ParticleSet, size: float, rows: int) -> MotionGrid:
