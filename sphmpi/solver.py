@@ -6,8 +6,9 @@ was measured ~25% slower (register spills). The order of one step with the
 default ``time.integrator = "symplectic"`` (numerics.integrator):
 
 1. ``kick_half_drift``  half kick, half drift to the midpoint
-2. if a particle moved more than skin/2: migrate, re-balance, new halo and
-   Verlet list (parallel.slabs); otherwise refresh the ghosts
+2. if the list may miss a pair (numerics.neighbours.list_is_stale): migrate,
+   re-balance, new halo and Verlet list (parallel.slabs); otherwise refresh the
+   ghosts
 3. ``compute_rates(momentum=False)`` the density rate at the midpoint (paper
    Eq 3); ``density_half_drift``: new density, second half drift
 4. as 2
