@@ -63,8 +63,9 @@ every particle within the support of a point in the 3 x 3 cells around it while
 particles are within the skin of their build positions, and in the 5 x 5 cells up
 to 2 skins (the field probes of ``diagnostics.probes`` scan the cells within a
 support plus the largest displacement of each point; a first version bounded only
-2 max |d| by r_l + skin and broke the probes). On the default collapse the relative test rebuilt 35% less often than
-the usual test, with the same interacting pairs (benchmarks/NOTES.md, item 13).
+2 max |d| by r_l + skin and broke the probes). On the default collapse the relative
+test rebuilt 35% less often than the usual test, with the same interacting pairs
+(benchmarks/NOTES.md, item 13).
 After a full test that passed with largest box difference E, a particle that moves
 by at most D' widens every box by at most D' on each side, so every difference by
 at most 2 sqrt(2) D': while E + 2 sqrt(2) D' <= skin (D' measured from the
@@ -322,8 +323,8 @@ def pair_half_radii(ps: ParticleSet, support: float, skin: float,
     (``list_radii``, classes 0 and 2), and the class-1 radius 1.5 support + skin is
     the mean of those two, so the sum gives every pair class's radius (classes 0 and
     2 bit for bit; class 1 to an ulp). Two loads and an add per candidate, instead of
-    the level's and kind's loads and a class table's look-up: the list build 1.45x
-    faster on the TTS scene (benchmarks/NOTES.md 26)."""
+    the level's and kind's loads and a class table's look-up: the list build
+    1.3-1.6x faster on the TTS scene (benchmarks/NOTES.md 26)."""
     n = ps.n_total
     half_liquid, half_boundary = np.empty(n), np.empty(n)
     _fill_half_radii(ps.kind, ps.level if refined else None, n,
@@ -603,9 +604,9 @@ def max_motion(support: float, skin: float, refined: bool) -> float:
     of the support; the motion cells are sized for D; and the near flags of the list's
     grid (two cells of side >= support + skin) still cover every coarse particle
     within 2 support of a point (the probes scan support + D around each point).
-    Twice the skin, not
-    more: wider motion cells bound the relative motion more loosely (on the TTS scene
-    3 skins rebuilt 308 times, 2 skins 290, 1 skin 329; benchmarks/NOTES.md 26)."""
+    Twice the skin, not more: wider motion cells bound the relative motion more
+    loosely (on the TTS scene 3 skins rebuilt 308 times, 2 skins 290, 1 skin 329;
+    benchmarks/NOTES.md 26)."""
     s_max = support * (PAIR_CLASS_SCALE[2] if refined else PAIR_CLASS_SCALE[0])
     return skin + min(skin, 0.5 * s_max)
 
