@@ -59,8 +59,8 @@ def test_stale_test_with_levels_never_misses_a_pair(layout: str) -> None:
     at the moved positions is in the old list (the fine particles' motion cells, and
     the coarse ones' against everyone's on the wider cells), for the motions of
     test_neighbours._collapse_like_motion (gentler strains: the coarse cells are
-    wider); some trials kept beyond the skin, some
-    stale for the relative test alone."""
+    wider); some trials kept beyond the skin, some stale for the relative test
+    alone."""
     supports = tuple(SUPPORT * c for c in PAIR_CLASS_SCALE)
     rng = np.random.default_rng(12)
     kept_beyond_skin = stale_by_relative_test = kept = 0
@@ -438,8 +438,8 @@ def test_snapshots_carry_the_smoothing_length(tmp_path) -> None:
     # the same for two coarse particles (supports 2 SUPPORT), on cells of side
     # 2 SUPPORT + 2 skins
     (1, 2.5, 1.5, 2 * SUPPORT + 2 * SKIN),
-    # two coarse particles just outside their list radius, alone among fine
-    # particles at rest: only the coarse boxes see them approach
+    # two coarse particles just outside their list radius, in one coarse cell: the
+    # fine cells leave coarse particles out, only the coarse boxes see them approach
     (1, 1.2, 0.65, 2 * SUPPORT + 2 * SKIN),
 ])
 def test_stale_test_sees_two_particles_approach(levels: int, gap_in_skins: float,
