@@ -148,11 +148,11 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
         if near is not None and near[min(max(cy, 0), ncy - 1) * ncx + min(max(cx, 0),
                                                                        ncx - 1)]:
             reach = 2.0 * support
-        reach = (reach + moved) / size  # in cells
-        x_first = max(int(math.floor(fx - reach)), 0)
-        x_last = min(int(math.floor(fx + reach)), ncx - 1)
-        y_first = max(int(math.floor(fy - reach)), 0)
-        y_last = min(int(math.floor(fy + reach)), ncy - 1)
+        cells = (reach + moved) / size
+        x_first = max(int(math.floor(fx - cells)), 0)
+        x_last = min(int(math.floor(fx + cells)), ncx - 1)
+        y_first = max(int(math.floor(fy - cells)), 0)
+        y_last = min(int(math.floor(fy + cells)), ncy - 1)
         # Most of the void grid lies in the empty cavity: a stencil row's cells are
         # consecutive in the cell order, so one difference of cell_start per row
         # tells an empty stencil (the point adds 0) before the scan.

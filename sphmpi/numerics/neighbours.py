@@ -430,15 +430,14 @@ def _half_list(x, y, kind, n_total, n_local, cells, start, index, ncx, ncy, half
 @dataclass
 class MotionGrid:
     """Cells of the relative-motion test: ``cell`` (int64, (n_total,)) of each held
-    particle at the build, -1 for those the grid leaves out, on ncx x ncy cells of
-    side ``size`` [m]; ``box`` a scratch (rows, ncx * ncy) for the cells' boxes of
+    particle at the build, -1 for those the grid leaves out, on ncx x ncy cells;
+    ``box`` a scratch (rows, ncx * ncy) for the cells' boxes of
     displacement components [m] (4 rows, 8 on the coarse grid: all its particles,
     then the coarse ones alone)."""
 
     cell: np.ndarray
     ncx: int
     ncy: int
-    size: float
     box: np.ndarray
 
 
@@ -605,8 +604,8 @@ def max_motion(support: float, skin: float, refined: bool) -> float:
     grid (two cells of side >= support + skin) still cover every coarse particle
     within 2 support of a point (the probes scan support + D around each point).
     Twice the skin, not more: wider motion cells bound the relative motion more
-    loosely (on the TTS scene 3 skins rebuilt 308 times, 2 skins 290, 1 skin 329;
-    benchmarks/NOTES.md 26)."""
+    loosely (on the TTS scene 2 skins rebuild 290 times; in a prototype of the same
+    test 3 skins rebuilt 308 times and 1 skin 329; benchmarks/NOTES.md 26)."""
     s_max = support * (PAIR_CLASS_SCALE[2] if refined else PAIR_CLASS_SCALE[0])
     return skin + min(skin, 0.5 * s_max)
 
@@ -614,7 +613,7 @@ def max_motion(support: float, skin: float, refined: bool) -> float:
 def _motion_grid(ps: ParticleSet, size: float, rows: int) -> MotionGrid:
     """Cells of side ``size`` [m] over the held particles, every one in its cell."""
     g, cell = make_grid(ps, size)
-    return MotionGrid(cell, g.ncx, g.ncy, size, np.empty((rows, g.ncx * g.ncy)))
+    return MotionGrid(cell, g.ncx, g.ncy, np.empty((rows, g.ncx * g.ncy)))
 
 
 @njit(cache=True, inline="always")
@@ -717,19 +716,16 @@ def _box_extent(box, a, b, ncx, ncy, symmetric, skin) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def _relative_motion_extent(x, y, xb, yb, n, level, cell, ncx, ncy, box, coarse_cell,
-                            coarse_ncx, coarse_ncy, coarse_box, skin):
-    """The full test's bound [m] on how much the displacements of two held particles
-    that the list must keep apart can differ (``relative_motion_extent``): the fine
-    particles' boxes against each other on ``cell``, and with two levels (``level``
-    not None) the coarse particles' boxes against everyone's on ``coarse_cell``; stops
-    at the first bound above ``skin`` [m]."""
-    _fill_boxes(x, y, xb, yb, n, cell, None, box)
-    extent = _box_extent(box, 0, 0, ncx, ncy, True, skin)
-    if level is None or extent > skin:
-        return extent
-    _fill_boxes(x, y, xb, yb, n, coarse_cell, level, coarse_box)
-    return max(extent, _box_extent(coarse_box, 4, 0, coarse_ncx, coarse_ncy, False, skin))
+def _relative_motion_extent(x, y, xb, yb, n, cell, ncx, ncy, box, level, skin):
+    """One motion grid's bound [m] on how much the displacements of two held
+    particles that the list must keep apart can differ (``relative_motion_extent``):
+    with ``level`` None the boxes of the particles on ``cell`` against each other
+    (the fine grid), else the coarse particles' boxes against everyone's (the coarse
+    grid); stops at the first bound above ``skin`` [m]."""
+    _fill_boxes(x, y, xb, yb, n, cell, level, box)
+    if level is None:
+        return _box_extent(box, 0, 0, ncx, ncy, True, skin)
+    return _box_extent(box, 4, 0, ncx, ncy, False, skin)
 
 
 def motion_bounds(ps: ParticleSet, nlist: NeighbourList, n: int,
@@ -778,14 +774,14 @@ def relative_motion_extent(ps: ParticleSet, nlist: NeighbourList, skin: float,
     pair if it exceeds ``skin`` [m]. Remembers nothing (``remember_full_test``)."""
     x = ps.x if x is None else x
     y = ps.y if y is None else y
-    fine, coarse = nlist.motion, nlist.coarse_motion
-    if coarse is None:
-        return _relative_motion_extent(x, y, ps.xb, ps.yb, ps.n_total, None, fine.cell,
-                                       fine.ncx, fine.ncy, fine.box, fine.cell, 0, 0,
-                                       fine.box, skin)
-    return _relative_motion_extent(x, y, ps.xb, ps.yb, ps.n_total, ps.level, fine.cell,
-                                   fine.ncx, fine.ncy, fine.box, coarse.cell, coarse.ncx,
-                                   coarse.ncy, coarse.box, skin)
+    n, fine, coarse = ps.n_total, nlist.motion, nlist.coarse_motion
+    extent = _relative_motion_extent(x, y, ps.xb, ps.yb, n, fine.cell, fine.ncx, fine.ncy,
+                                     fine.box, None, skin)
+    if coarse is None or extent > skin:
+        return extent
+    return max(extent, _relative_motion_extent(x, y, ps.xb, ps.yb, n, coarse.cell,
+                                               coarse.ncx, coarse.ncy, coarse.box,
+                                               ps.level, skin))
 
 
 def remember_full_test(ps: ParticleSet, nlist: NeighbourList, x: np.ndarray,
