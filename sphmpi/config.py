@@ -148,10 +148,12 @@ class OutputConfig:
 
 @dataclass(frozen=True)
 class ParallelConfig:
-    """Slab decomposition: slab axis and the load-imbalance that triggers re-balancing."""
+    """Slab decomposition: slab axis, the load-imbalance that triggers re-balancing and
+    what each rank's share of the work follows."""
 
     axis: str = "x"
     rebalance_threshold: float = 0.03
+    balance: str = "time"
 
 
 @dataclass(frozen=True)
@@ -306,6 +308,12 @@ OPTIONS: dict[str, dict[str, Option]] = {
             "1", "must be in (0, 10] (0.03 = re-balance when a rank's work, listed pairs + 2 "
             "per particle + the void test's share, is 3% above the mean)",
             lambda v: _pos(v) and v <= 10),
+        "balance": Option(
+            "", 'must be "time" (each rank\'s share of the work by its measured speed: '
+            'faster where cores run at different speeds; the order of the sums, and so the '
+            'last digits, vary from run to run) or "work" (equal shares of the listed '
+            'pairs: a rerun on as many ranks repeats bit for bit)',
+            lambda v: v in ("work", "time")),
     },
 }
 

@@ -63,8 +63,8 @@ from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, max
 from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
                                    update_eos)
 from sphmpi.numerics.wall import AdamiWall
-from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, SlabDomain, balanced_cuts,
-                                   particle_work)
+from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, TIME_BALANCE_STEPS, SlabDomain,
+                                   balanced_cuts, particle_work)
 from sphmpi.physics.eos import tait_b
 from sphmpi.scene.boundary import ring_inner_radius, set_farfield_velocity, sink_fit_sums
 from sphmpi.scene.geometry import build_particles, scene_geometry
@@ -176,7 +176,8 @@ class Simulation:
         ensure_mpi()
         self.domain = SlabDomain(comm if comm is not None else MPI.COMM_WORLD,
                                  cfg.parallel.axis, self.geo.max_support + self.geo.skin,
-                                 cfg.parallel.rebalance_threshold, cfg.mirror_planes)
+                                 cfg.parallel.rebalance_threshold, cfg.mirror_planes,
+                                 cfg.parallel.balance)
         self.b = tait_b(cfg.sph.rho0, cfg.sph.c0)
         #: delta h c0 [m^2/s] of the density diffusion (numerics.rates; 0: off)
         self._delta_hc = cfg.sph.delta * self.geo.h * cfg.sph.c0
@@ -219,10 +220,15 @@ class Simulation:
         #: scratch [m] for the end-of-step positions (_end_of_step_positions)
         self._end_x, self._end_y = np.empty(0), np.empty(0)
         #: the per-step reductions' own buffers (SlabDomain.reduce_in_place): the list's
-        #: motion bounds (d2, moved2, extent; now, then at the step's end), the CFL
-        #: limits and ring radius (vmax, amax, -r), the far-field fit's sums (num, den)
-        self._step_bounds, self._step_limits, self._step_sums = (np.zeros(6), np.zeros(3),
+        #: motion bounds (d2, moved2, extent; now, then at the step's end) and, at the
+        #: end of a time-balance window, this rank's busy seconds and minus them; the
+        #: CFL limits and ring radius (vmax, amax, -r); the far-field fit's sums (num, den)
+        self._step_bounds, self._step_limits, self._step_sums = (np.zeros(8), np.zeros(3),
                                                                  np.zeros(2))
+        #: with parallel.balance = "time": the step at which the balance window began,
+        #: and whether the next rebuild re-balances by the speeds measured over it
+        self._balance_window_step = 0
+        self._rebalance_by_speed = False
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init, self.geo.refined)
@@ -246,6 +252,7 @@ class Simulation:
             self._start_fresh()
         else:
             self._restore(checkpoint)
+        self._start_balance_window()
 
     def _start_fresh(self) -> None:
         ps, _ = build_particles(self.cfg)
@@ -277,6 +284,7 @@ class Simulation:
                  "last_loud_time": st.last_loud_time,
                  "earlier_wall_seconds": st.earlier_wall_seconds + self._loop_seconds(),
                  "n_rebuilds": st.n_rebuilds, "n_rebalances": dom.n_rebalances,
+                 "work_shares": dom.shares.tolist(),
                  "n_particles": self.n_particles, "n_liquid": self.n_liquid,
                  "version": __version__}
         return Checkpoint(particles=particles,
@@ -310,6 +318,7 @@ class Simulation:
         st.collapse_time = collapse_time(st.series["time"], st.series["void_area"])
         if same_layout:
             dom.cuts = ck.cuts.copy()
+            dom.shares = np.array(s.get("work_shares", dom.shares), dtype=np.float64)
             nl = ps.n_local
             x_now, y_now = ps.x[:nl].copy(), ps.y[:nl].copy()
             ps.x[:nl], ps.y[:nl] = ps.xb[:nl], ps.yb[:nl]  # the halo and list as built
@@ -386,8 +395,10 @@ class Simulation:
         ps, geo, dom = self.ps, self.geo, self.domain
         self._check_positions()
         old = getattr(self, "nlist", None)  # None at the first build: count particles
-        dom.rebalance_if_needed(ps, None if old is None else self._particle_work(
-            old.pair_start))
+        measured, self._rebalance_by_speed = self._rebalance_by_speed, False
+        if dom.rebalance_if_needed(ps, None if old is None else self._particle_work(
+                old.pair_start), measured) or measured:
+            self._start_balance_window()
         dom.migrate(ps)
         sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)
@@ -490,8 +501,21 @@ class Simulation:
         if lookahead_dt is not None:
             owned_end = self._end_of_step_positions(lookahead_dt, nl)
             bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
+        window_ends = (dom.balance == "time" and dom.size > 1 and
+                       self.state.step - self._balance_window_step >= TIME_BALANCE_STEPS)
+        bounds[6] = dom.busy_seconds() if window_ends else 0.0
+        bounds[7] = -bounds[6]
         dom.reduce_in_place(bounds, MPI.MAX)
         stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin, nlist.max_motion)
+        if window_ends:
+            # the busiest and the least busy rank against their mean (the mean of the
+            # two: exact for two ranks); beyond the threshold, a rebuild that
+            # re-balances by the measured speeds
+            busiest, least = bounds[6], -bounds[7]
+            if busiest > (1.0 + dom.rebalance_threshold) * 0.5 * (busiest + least):
+                stale = self._rebalance_by_speed = True
+            else:
+                self._start_balance_window()
         stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin,
                                           nlist.max_motion)
         self._moved2 = bounds[0]
@@ -525,6 +549,12 @@ class Simulation:
         ph["ghosts"] += (t1 - t0) + (t3 - t2)
         ph["neighbour"] += (t2 - t1) + (clock() - t3)
         return not (stale or stale_at_end)
+
+    def _start_balance_window(self) -> None:
+        """Measure the ranks' busy seconds afresh from this step (parallel.balance =
+        "time")."""
+        self.domain.start_balance_window()
+        self._balance_window_step = self.state.step
 
     def _end_of_step_positions(self, dt: float, n: int | None = None
                                ) -> tuple[np.ndarray, np.ndarray]:
@@ -813,6 +843,7 @@ class Simulation:
             self.record()
             if snapshot and out.snapshot_every:
                 snapshot(self)
+        self._start_balance_window()  # the set-up and the first record are not steps
         steps_at_start = st.step
         every_steps, every_seconds = checkpoint_interval(out.checkpoint_every)
         t_ckpt = t_start
@@ -930,6 +961,7 @@ class Simulation:
                                           if wall_seconds > 0 else math.nan),
             "ranks": self.domain.size,
             "n_rebalances": self.domain.n_rebalances,
+            "work_shares": self.domain.shares.tolist(),
             "comm_seconds": self.domain.max(self.domain.comm_seconds),
             "timing": self.timing(wall_seconds),
             "status": st.status,

@@ -227,13 +227,14 @@ def test_predictor_integrator_keeps_the_identity_of_runs_made_before_the_key() -
 
 
 def test_order_only_keys_do_not_change_a_case() -> None:
-    """sph.skin, parallel.axis and parallel.rebalance_threshold change only the order
-    of the sums: a case keeps its id whatever they are, and a run made with other
-    values of them counts as the case's result; any other key changes the id."""
+    """sph.skin, parallel.axis, parallel.rebalance_threshold and parallel.balance change
+    only the order of the sums: a case keeps its id whatever they are, and a run made
+    with other values of them counts as the case's result; any other key changes the
+    id."""
     text = SMOKE.read_text()
     default = load_campaign(SMOKE).cases
     tuned = parse_campaign(text + '[sph]\nskin = 0.6\n[parallel]\naxis = "y"\n'
-                           'rebalance_threshold = 0.1\n').cases
+                           'rebalance_threshold = 0.1\nbalance = "work"\n').cases
     assert [c.id for c in tuned] == [c.id for c in default]
     assert default[0].matches(tuned[0].config.to_dict()) == ""
     other = parse_campaign(text + "[sph]\nalpha = 0.2\n").cases
@@ -268,6 +269,7 @@ def _expected_id(layers: dict) -> str:
     if cfg["sph"]["wall_tension"] is True:  # the same (the wall of the runs before the key)
         cfg["sph"].pop("wall_tension")
     cfg["sph"]["skin"] = 0.3  # an order-only key, at its canonical value (the old default)
+    cfg["parallel"].pop("balance")  # order-only and added later: absent whatever its value
     text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:10]
 

@@ -15,7 +15,10 @@ import pytest
 import xarray as xr
 
 BIN = Path(sys.executable).parent
-SCENE = ["--set", "scene.resolution=16", "--set", "output.checkpoint_every=200"]
+#: the work balance: a resumed run on as many ranks must be bit for bit the run it
+#: continues, which the time balance's cuts (by timings) would not be
+SCENE = ["--set", "scene.resolution=16", "--set", "output.checkpoint_every=200",
+         "--set", "parallel.balance=work"]
 RESULTS = ("collapse_time", "peak_wall_pressure", "max_jet_speed", "n_steps")
 
 pytestmark = pytest.mark.slow

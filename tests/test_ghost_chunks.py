@@ -22,7 +22,8 @@ from sphmpi.parallel import slabs
 #: the paper's settings on the full domain at 50 MPa, 2 ranks: 96 ghost rows a face,
 #: two rebuilds in STEPS steps (each makes new requests)
 SCENE = ["scene.resolution=20", "scene.standoff=1.2", "scene.liquid_radius=3.0",
-         "scene.p_inf=5e7", "scene.symmetry=none"]
+         "scene.p_inf=5e7", "scene.symmetry=none",
+         "parallel.balance=work"]  # compared bit for bit: the slabs must be cut alike
 STEPS = 1000
 
 

@@ -371,8 +371,10 @@ def test_checkpoint_resume_with_levels_is_exact(tmp_path) -> None:
 
     from test_checkpoint import command, run
 
+    # the work balance: the time balance's cuts follow timings, so no two runs repeat
     scene = ["--set", "scene.resolution=16", "--set", "scene.fine_radius=2.0",
-             "--set", "output.checkpoint_every=200", "--set", "time.t_end=1.2e-6"]
+             "--set", "output.checkpoint_every=200", "--set", "time.t_end=1.2e-6",
+             "--set", "parallel.balance=work"]
     ref, out = tmp_path / "ref", tmp_path / "killed"
     r = run(2, *scene, "--out", str(ref))
     assert r.returncode == 0, r.stderr

@@ -25,10 +25,13 @@ import pytest
 
 #: the wall scene (half domain: x-mirrors) and the free collapse (quarter: x and y
 #: mirrors), small (one level: at R0/dL 12 a ring of 1 R0 is too thin for the coarse
-#: level): both rebuild every few steps once the collapse is on
+#: level): both rebuild every few steps once the collapse is on. The work balance: the
+#: runs compared bit for bit must cut the slabs alike (the time balance cuts by timings)
 SCENES = {
-    "wall": ["scene.resolution=12", "scene.standoff=1.2", "scene.liquid_radius=3.0"],
-    "free": ["scene.resolution=12", "scene.standoff=none", "scene.liquid_radius=3.0"],
+    "wall": ["scene.resolution=12", "scene.standoff=1.2", "scene.liquid_radius=3.0",
+             "parallel.balance=work"],
+    "free": ["scene.resolution=12", "scene.standoff=none", "scene.liquid_radius=3.0",
+             "parallel.balance=work"],
 }
 STEPS = 500
 

@@ -54,8 +54,8 @@ is bit for bit the run it continues), and a key added later while it holds
 the value that reproduces the runs made before it existed
 (``LEGACY_VALUES``: ``time.integrator = "predictor"``); the keys that only
 change the order of the sums (``ORDER_ONLY_KEYS``: ``sph.skin``,
-``parallel.axis``, ``parallel.rebalance_threshold``) count at their default
-values, whatever the case sets. A case's directory
+``parallel.axis``, ``parallel.rebalance_threshold``, ``parallel.balance``) count
+at their canonical values, whatever the case sets. A case's directory
 is ``cases/<name>-<id>``, e.g. ``cases/g1.2_p5MPa_r40-3f9a0c12d4``: the
 readable name says where the case sits in the matrix, the id changes whenever
 anything that changes its results changes (including sphmpi's defaults), so a
@@ -99,10 +99,12 @@ IGNORED_KEYS: frozenset[tuple[str, str]] = frozenset({("output", "dir"),
 #: cases keep their ids and stay valid (time.integrator = "predictor" is the integrator
 #: every run used before the symplectic one; scene.fine_radius = "none" is the uniform
 #: resolution of every run before the key; sph.wall_tension = true is the dynamic wall of
-#: every run before the key, whose density was not held at >= rho0)
+#: every run before the key, whose density was not held at >= rho0; parallel.balance =
+#: "work" is every decomposition before the key)
 LEGACY_VALUES: dict[tuple[str, str], Any] = {("time", "integrator"): "predictor",
                                              ("scene", "fine_radius"): "none",
-                                             ("sph", "wall_tension"): True}
+                                             ("sph", "wall_tension"): True,
+                                             ("parallel", "balance"): "work"}
 
 #: keys that change only the order in which the sums of a step are taken (when lists
 #: are rebuilt and particles re-sorted, which rank holds which particle), never which
@@ -116,6 +118,7 @@ ORDER_ONLY_KEYS: dict[tuple[str, str], Any] = {
     ("sph", "skin"): 0.3,
     ("parallel", "axis"): ParallelConfig.axis,
     ("parallel", "rebalance_threshold"): ParallelConfig.rebalance_threshold,
+    ("parallel", "balance"): "work",
 }
 
 _CAMPAIGN_KEYS = ("name", "description", "ranks", "preset", *AXES)
@@ -154,9 +157,12 @@ def identity_settings(config: Mapping[str, Mapping[str, Any]]) -> dict[str, dict
             return False
         return (section, key) not in LEGACY_VALUES or value != LEGACY_VALUES[(section, key)]
 
-    return {section: {k: ORDER_ONLY_KEYS.get((section, k), v) for k, v in keys.items()
-                      if kept(section, k, v)}
-            for section, keys in config.items()}
+    # canonical values first: an order-only key added later (parallel.balance) then
+    # drops out at its legacy value, whatever the case sets
+    canonical = {section: {k: ORDER_ONLY_KEYS.get((section, k), v) for k, v in keys.items()}
+                 for section, keys in config.items()}
+    return {section: {k: v for k, v in keys.items() if kept(section, k, v)}
+            for section, keys in canonical.items()}
 
 
 def _case_id(config: Config) -> str:

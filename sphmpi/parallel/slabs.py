@@ -11,9 +11,13 @@ counts, so equal particle counts are not equal work).
 At every neighbour-list rebuild (all ranks together):
 
 1. re-balancing: if the work of the busiest rank, by the pair counts of the
-   list about to be replaced, exceeds the mean by more than
+   list about to be replaced, exceeds its share of the total by more than
    ``rebalance_threshold``, new cuts from the weighted quantiles of all
-   coordinates;
+   coordinates. With ``parallel.balance = "work"`` every rank's share is the
+   same; with ``"time"`` (LAMMPS's ``fix balance ... weight time``) each rank's
+   share follows its measured speed, work done per second outside the MPI waits
+   over the last TIME_BALANCE_STEPS steps, so that a core that runs slower (a
+   host's other tenants) is given less;
 2. migration: each owned particle that left its rank's slab goes to the rank
    whose slab holds it (an ``Alltoall`` of the counts, then point-to-point
    messages between the ranks that have something to send; any distance, so
@@ -41,6 +45,7 @@ from __future__ import annotations
 
 import os
 import weakref
+from collections.abc import Callable
 
 import numpy as np
 from mpi4py import MPI
@@ -59,6 +64,13 @@ from sphmpi.scene.particles import (GHOST_FLOATS, GHOST_STEP_FLOATS, INT_FIELDS,
 #: 46/33 -> 36/26 and 49/34 -> 28/27 us a step, max/min over ranks, at R0/dL 40;
 #: benchmarks/NOTES.md 23)
 EAGER_MESSAGE_BYTES = 8000
+
+#: steps over which ``parallel.balance = "time"`` measures each rank's speed before
+#: it compares them (benchmarks/NOTES.md 27)
+TIME_BALANCE_STEPS = 100
+#: with ``parallel.balance = "time"``, no rank's share of the work goes below half or
+#: above twice the equal share (one slow window must not empty a slab)
+TIME_BALANCE_SHARE_LIMITS = (0.5, 2.0)
 
 
 def _row_chunks(buf: np.ndarray, max_bytes: int | None) -> list[np.ndarray]:
@@ -92,6 +104,20 @@ def ranks_and_cores_on_node(comm: MPI.Comm) -> tuple[int, int]:
         return node.Get_size(), len(cores)
     finally:
         node.Free()
+
+
+def speed_shares(work: np.ndarray, busy: np.ndarray) -> np.ndarray:
+    """Each rank's share (size,) of the total work by its measured speed: ``work``
+    (size,) per step [pairs] over ``busy`` (size,) [s], its seconds outside the MPI
+    waits over the same steps; each share kept within TIME_BALANCE_SHARE_LIMITS of
+    the equal share, the shares summing to 1."""
+    size = len(work)
+    speed = work / np.maximum(busy, 1e-30)
+    if not np.all(np.isfinite(speed)) or speed.sum() <= 0:
+        return np.full(size, 1.0 / size)
+    lo, hi = TIME_BALANCE_SHARE_LIMITS
+    shares = np.clip(speed / speed.sum(), lo / size, hi / size)
+    return shares / shares.sum()
 
 
 class DecompositionError(ConfigError):
@@ -142,11 +168,13 @@ def unpack_rows(start: int, rows: np.ndarray, a0, a1, a2, a3, a4) -> None:
         a4[g] = rows[k, 4]
 
 
-def balanced_cuts(coord: np.ndarray, size: int, work: np.ndarray | None = None) -> np.ndarray:
-    """Cuts (size+1,) putting the same total ``work`` (one value >= 0 per ``coord``;
-    None: unit work, the same number of particles) in each slab: cut r lies half-way
-    between the last particle whose cumulative work is <= r/size of the total and
-    the next one."""
+def balanced_cuts(coord: np.ndarray, size: int, work: np.ndarray | None = None,
+                  shares: np.ndarray | None = None) -> np.ndarray:
+    """Cuts (size+1,) putting the fraction shares[r] of the total ``work`` (one value
+    >= 0 per ``coord``; None: unit work, the same number of particles) in slab r
+    (``shares`` (size,), summing to 1; None: the same in each): cut r lies half-way
+    between the last particle whose cumulative work is <= shares[:r].sum() of the
+    total and the next one."""
     cuts = np.empty(size + 1)
     cuts[0], cuts[-1] = -np.inf, np.inf
     n = len(coord)
@@ -154,8 +182,10 @@ def balanced_cuts(coord: np.ndarray, size: int, work: np.ndarray | None = None) 
         order = np.argsort(coord, kind="stable")
         srt = coord[order]
         cum = np.cumsum(work[order]) if work is not None else np.arange(1.0, n + 1.0)
+        starts = None if shares is None else np.cumsum(shares) - shares
         for r in range(1, size):
-            k = int(np.searchsorted(cum, r * cum[-1] / size, side="right"))
+            target = r * cum[-1] / size if starts is None else starts[r] * cum[-1]
+            k = int(np.searchsorted(cum, target, side="right"))
             k = min(max(k, 1), n - 1)
             cuts[r] = 0.5 * (srt[k - 1] + srt[k])
     return cuts
@@ -184,10 +214,13 @@ class SlabDomain:
     halo_width : support + skin [m].
     rebalance_threshold : relative imbalance that triggers new cuts.
     mirrors : symmetry planes, a subset of ("x", "y"): mirror at x = 0 / y = 0.
+    balance : "work" (every rank the same share of the work) or "time" (shares by
+        measured speed: :meth:`rebalance_if_needed`).
     """
 
     def __init__(self, comm: MPI.Comm, axis: str, halo_width: float,
-                 rebalance_threshold: float, mirrors: tuple[str, ...] = ()) -> None:
+                 rebalance_threshold: float, mirrors: tuple[str, ...] = (),
+                 balance: str = "work") -> None:
         self.comm = comm
         self.rank = comm.Get_rank()  # needs MPI initialised: see sphmpi.log.ensure_mpi
         self.size = comm.Get_size()
@@ -199,6 +232,14 @@ class SlabDomain:
         self.cuts = np.array([-np.inf, np.inf])
         self.n_rebalances = 0
         self.comm_seconds = 0.0
+        self.balance = balance
+        #: each rank's share of the total work (size,), summing to 1: equal, or with
+        #: balance = "time" the share of its measured speed (rebalance_if_needed)
+        self.shares = np.full(self.size, 1.0 / self.size)
+        #: seconds [s] this rank spent in blocking MPI calls, waiting for the others
+        self.wait_seconds = 0.0
+        #: (MPI.Wtime(), wait_seconds) when the current balance window began
+        self._window_started = (MPI.Wtime(), 0.0)
         self._send_idx: list[np.ndarray] = []
         self._send_buf: list[np.ndarray] = []
         self._recv_buf: list[np.ndarray] = []
@@ -229,8 +270,25 @@ class SlabDomain:
         per-step reductions use it on buffers of their own, where a cold call took
         3-14 us against 15-22 us with two new arrays (benchmarks/NOTES.md 22)."""
         if self.size > 1:
-            self.comm.Allreduce(MPI.IN_PLACE, buf, op=op)
+            self._wait(self.comm.Allreduce, MPI.IN_PLACE, buf, op)
         return buf
+
+    def _wait(self, call: Callable[..., object], *args: object) -> None:
+        """``call(*args)``, a blocking MPI call: its time counts as waiting
+        (``wait_seconds``), not as this rank's work."""
+        t0 = MPI.Wtime()
+        call(*args)
+        self.wait_seconds += MPI.Wtime() - t0
+
+    def busy_seconds(self) -> float:
+        """This rank's wall seconds [s] since :meth:`start_balance_window`, less its
+        time in blocking MPI calls: what its own work took, on its core."""
+        t0, waited = self._window_started
+        return (MPI.Wtime() - t0) - (self.wait_seconds - waited)
+
+    def start_balance_window(self) -> None:
+        """Start measuring :meth:`busy_seconds` afresh (after new cuts)."""
+        self._window_started = (MPI.Wtime(), self.wait_seconds)
 
     def sum(self, values: np.ndarray | float) -> np.ndarray | float:
         """Sum over ranks (scalars or arrays, element-wise)."""
@@ -267,9 +325,14 @@ class SlabDomain:
     def _owner(self, coord: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.cuts, coord, side="right") - 1
 
+    def _slabs_fit(self, cuts: np.ndarray) -> bool:
+        """Whether every inner slab of ``cuts`` is at least halo_width wide."""
+        inner = np.diff(cuts[1:-1])
+        return not len(inner) or bool(inner.min() >= self.halo_width)
+
     def _check_slab_widths(self) -> None:
         inner = np.diff(self.cuts[1:-1])
-        if len(inner) and inner.min() < self.halo_width:
+        if not self._slabs_fit(self.cuts):
             raise DecompositionError(
                 f"{self.size} ranks make slabs {inner.min():.3e} m wide, narrower than the "
                 f"halo ({self.halo_width:.3e} m): use fewer ranks or a higher resolution")
@@ -290,7 +353,7 @@ class SlabDomain:
         order = leave[np.argsort(dest[leave], kind="stable")]
         counts = np.bincount(dest[leave], minlength=self.size).astype(np.int64)
         recv_counts = np.empty(self.size, dtype=np.int64)
-        self.comm.Alltoall(counts, recv_counts)
+        self._wait(self.comm.Alltoall, counts, recv_counts)
         n_in = int(recv_counts.sum())
         if len(leave) == 0 and n_in == 0:  # the common case between re-balances
             ps.drop_ghosts()
@@ -339,28 +402,45 @@ class SlabDomain:
                 rows = slice(send_at[r], send_at[r + 1])
                 requests += [self.comm.Isend(fsend[rows], dest=r, tag=0),
                              self.comm.Isend(isend[rows], dest=r, tag=1)]
-        MPI.Request.Waitall(requests)
+        self._wait(MPI.Request.Waitall, requests)
         return frecv, irecv
 
-    def rebalance_if_needed(self, ps: ParticleSet, work: np.ndarray | None = None) -> bool:
-        """New cuts if the work of the busiest rank exceeds the mean by more than
-        the threshold; the next :meth:`migrate` moves the particles.
+    def rebalance_if_needed(self, ps: ParticleSet, work: np.ndarray | None = None,
+                            measured: bool = False) -> bool:
+        """New cuts if the work of the busiest rank exceeds its share of the total
+        (``shares``) by more than the threshold; the next :meth:`migrate` moves the
+        particles.
 
         ``work`` (n_local,) is each owned particle's work in units of one pair
-        (see :func:`particle_work`); None counts particles.
+        (see :func:`particle_work`); None counts particles. ``measured`` (balance =
+        "time", when the ranks' :meth:`busy_seconds` since the window began differ by
+        more than the threshold): first the shares from the ranks' speeds, this
+        work over those seconds (:func:`speed_shares`).
         """
         if self.size == 1:
             return False
         nl = ps.n_local
         w = np.ones(nl) if work is None else np.ascontiguousarray(work[:nl], dtype=np.float64)
         # a buffer Allgather: the pickled allgather of one float took ~50 us a rebuild
-        totals = np.empty(self.size)
-        self.comm.Allgather(np.array([w.sum()]), totals)
-        mean = float(totals.mean())
-        if mean <= 0 or float(totals.max()) / mean - 1.0 <= self.rebalance_threshold:
+        totals = np.empty((self.size, 2))
+        self._wait(self.comm.Allgather, np.array([w.sum(), self.busy_seconds()]), totals)
+        if measured:
+            self.shares = speed_shares(totals[:, 0], totals[:, 1])
+        work_r = totals[:, 0]
+        mean = float(work_r.mean())
+        # each rank's work over what its share asks of it (shares * size is 1.0 exactly
+        # for equal shares: the same test as max / mean then)
+        if mean <= 0 or float((work_r / (self.shares * self.size)).max()) / mean - 1.0 \
+                <= self.rebalance_threshold:
             return False
         coords = np.concatenate(self.comm.allgather(self._coord(ps)[:nl]))
-        self.cuts = balanced_cuts(coords, self.size, np.concatenate(self.comm.allgather(w)))
+        all_work = np.concatenate(self.comm.allgather(w))
+        equal = bool(np.all(self.shares == 1.0 / self.size))
+        cuts = balanced_cuts(coords, self.size, all_work, None if equal else self.shares)
+        if not equal and not self._slabs_fit(cuts):  # a slab too thin: equal shares
+            self.shares = np.full(self.size, 1.0 / self.size)
+            cuts = balanced_cuts(coords, self.size, all_work)
+        self.cuts = cuts
         self._check_slab_widths()
         self.n_rebalances += 1
         return True
@@ -464,7 +544,7 @@ class SlabDomain:
     def _wait_both_faces(self, recv: list[np.ndarray], send: list[np.ndarray]) -> None:
         """Exchange recv[k], send[k] with the neighbours of face k % 2 (``_requests``),
         all at once."""
-        MPI.Request.Waitall(self._requests(recv, send, persistent=False))
+        self._wait(MPI.Request.Waitall, self._requests(recv, send, persistent=False))
 
     def _add_mirror_rows(self, ps: ParticleSet, axis: str) -> None:
         """Append the mirror image in the plane ``axis`` = 0 of every held row within
@@ -514,7 +594,7 @@ class SlabDomain:
         t0 = MPI.Wtime()
         arrays = [getattr(ps, f) for f in GHOST_STEP_FLOATS]
         if self._step_requests:
-            MPI.Request.Waitall(self._step_requests)
+            self._wait(MPI.Request.Waitall, self._step_requests)
         for rbuf, sl, (_, src) in zip(self._recv_buf, self._recv_slices, self._faces):
             if src != MPI.PROC_NULL:
                 unpack_rows(sl.start, rbuf, *arrays)

@@ -1,0 +1,130 @@
+"""``parallel.balance = "time"``: each rank's share of the work follows its measured
+speed (parallel.slabs). On two ranks, with rank 1 made slower by a fixed spin a step,
+the time balance must move particles off rank 1 while the work balance keeps the
+halves, and both runs must be the same run up to the order of the sums. Under
+``mpiexec -n 2`` in test_two_ranks.
+
+Run as a script (``python tests/test_time_balance.py``, under mpiexec) it prints the
+comparison as JSON, rank 0 only.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sphmpi.config import ConfigError, load_config
+from sphmpi.parallel.slabs import TIME_BALANCE_SHARE_LIMITS, balanced_cuts, speed_shares
+
+#: the paper's settings on the full domain (R0/dL 20, 13 k particles): the list is
+#: built once in STEPS steps, so only the time balance's own rebuilds re-cut
+SCENE = ["scene.resolution=20", "scene.standoff=1.2", "scene.liquid_radius=3.0",
+         "scene.p_inf=5e6", "scene.symmetry=none"]
+STEPS = 600
+#: the extra busy time [s] a step on rank 1: about its own step's time at R0/dL 20
+SPIN_SECONDS = 4e-4
+
+
+def test_cuts_give_each_slab_its_share_of_the_work():
+    rng = np.random.default_rng(3)
+    coord, work = rng.uniform(0.0, 1.0, 20000), rng.uniform(1.0, 3.0, 20000)
+    shares = np.array([0.2, 0.5, 0.3])
+    cuts = balanced_cuts(coord, 3, work, shares)
+    got = [work[(coord >= cuts[r]) & (coord < cuts[r + 1])].sum() / work.sum()
+           for r in range(3)]
+    np.testing.assert_allclose(got, shares, atol=1e-3)
+    # equal shares cut where no shares do
+    np.testing.assert_array_equal(balanced_cuts(coord, 3, work, np.full(3, 1 / 3)),
+                                  balanced_cuts(coord, 3, work))
+
+
+def test_speed_shares_follow_work_per_second_within_limits():
+    # rank 1 did the same work in twice the time: half the speed
+    np.testing.assert_allclose(speed_shares(np.array([100.0, 100.0]), np.array([1.0, 2.0])),
+                               [2 / 3, 1 / 3])
+    # rank 0 did twice the work in the same time
+    np.testing.assert_allclose(speed_shares(np.array([200.0, 100.0]), np.array([1.0, 1.0])),
+                               [2 / 3, 1 / 3])
+    # a rank 20x slower (1/21 of the speed) is held at the lower limit, then the shares
+    # are renormalised
+    lo = TIME_BALANCE_SHARE_LIMITS[0] / 2
+    s = speed_shares(np.array([1.0, 1.0]), np.array([1.0, 20.0]))
+    assert s.sum() == pytest.approx(1.0) and s[1] == pytest.approx(lo / (lo + 20 / 21))
+    # nothing measured yet: equal shares
+    np.testing.assert_array_equal(speed_shares(np.zeros(2), np.zeros(2)), [0.5, 0.5])
+
+
+def test_balance_option_is_validated():
+    assert load_config(overrides=["parallel.balance=time"]).parallel.balance == "time"
+    with pytest.raises(ConfigError, match="parallel.balance"):
+        load_config(overrides=["parallel.balance=speed"])
+
+
+def run_pair(tmp: str) -> dict:
+    """The scene STEPS steps on every rank with rank 1 slowed, balanced by work and by
+    time: particles per rank, shares, re-balances and the largest differences of the
+    state between the two runs (matched by particle id), over all ranks."""
+    from mpi4py import MPI
+
+    from sphmpi.solver import Simulation
+
+    comm = MPI.COMM_WORLD
+    runs = {}
+    for balance in ("work", "time"):
+        cfg = load_config(overrides=[*SCENE, f"output.dir={tmp}",
+                                     f"parallel.balance={balance}"], preset="paper")
+        sim = Simulation(cfg, comm)
+        for _ in range(STEPS):
+            sim.advance()
+            if comm.rank == 1:  # busy, not waiting: a core that runs slower
+                until = time.perf_counter() + SPIN_SECONDS
+                while time.perf_counter() < until:
+                    pass
+        ps = sim.ps
+        n = ps.n_local
+        state = {f: comm.allgather(getattr(ps, f)[:n].copy()) for f in ("pid", "x", "vx", "rho")}
+        runs[balance] = {"n_local": comm.allgather(n), "shares": sim.domain.shares.tolist(),
+                         "n_rebalances": sim.domain.n_rebalances,
+                         "state": {f: np.concatenate(v) for f, v in state.items()}}
+        sim.domain.close()
+    a, b = runs["work"]["state"], runs["time"]["state"]
+    ia, ib = np.argsort(a["pid"]), np.argsort(b["pid"])
+    diff = {f: float(np.max(np.abs(a[f][ia] - b[f][ib])) / np.max(np.abs(a[f])))
+            for f in ("x", "vx", "rho")}
+    same_ids = bool(np.array_equal(a["pid"][ia], b["pid"][ib]))
+    return {k: {f: v for f, v in r.items() if f != "state"} for k, r in runs.items()} | {
+        "relative_difference": diff, "same_particles": same_ids}
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+def test_two_ranks(tmp_path):
+    bin_dir = Path(sys.executable).parent
+    r = subprocess.run([str(bin_dir / "mpiexec"), "-n", "2", sys.executable, __file__,
+                        str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    work, timed = result["work"], result["time"]
+    # the work balance keeps equal shares; the time balance gives the slow rank less
+    assert work["shares"] == [0.5, 0.5], result
+    assert timed["n_rebalances"] >= 1 and timed["shares"][1] < 0.42, result
+    assert timed["n_local"][1] < 0.85 * timed["n_local"][0], result
+    assert abs(work["n_local"][1] - work["n_local"][0]) < 0.1 * sum(work["n_local"]), result
+    # the same run up to the order of the sums
+    assert result["same_particles"], result
+    for name, d in result["relative_difference"].items():
+        assert d < 1e-9, (name, result)
+
+
+if __name__ == "__main__":
+    from mpi4py import MPI
+
+    out = run_pair(sys.argv[1])
+    if MPI.COMM_WORLD.rank == 0:
+        print(json.dumps(out))
