@@ -962,6 +962,9 @@ class Simulation:
             "ranks": self.domain.size,
             "n_rebalances": self.domain.n_rebalances,
             "work_shares": self.domain.shares.tolist(),
+            # per rank: seconds in blocking MPI calls, waiting for the other ranks
+            "wait_seconds": (self.domain.comm.allgather(self.domain.wait_seconds)
+                             if self.domain.size > 1 else [self.domain.wait_seconds]),
             "comm_seconds": self.domain.max(self.domain.comm_seconds),
             "timing": self.timing(wall_seconds),
             "status": st.status,
