@@ -306,7 +306,7 @@ OPTIONS: dict[str, dict[str, Option]] = {
         "axis": Option("", 'must be "x" or "y"', lambda v: v in ("x", "y")),
         "rebalance_threshold": Option(
             "1", "must be in (0, 10] (0.03 = re-balance when a rank's work, listed pairs + 2 "
-            "per particle + the void test's share, is 3% above the mean)",
+            "per particle + the void test's share, is 3% above its share)",
             lambda v: _pos(v) and v <= 10),
         "balance": Option(
             "", 'must be "time" (each rank\'s share of the work by its measured speed: '

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -32,6 +33,16 @@ def make_particles(x: np.ndarray, y: np.ndarray, *, vx: np.ndarray | None = None
         rho=rho_a, m=m_a,
         kind=np.broadcast_to(np.asarray(kind, dtype=np.int8), (n,)).copy(),
         pid=np.arange(n, dtype=np.int64), n_local=n if n_local is None else n_local)
+
+
+def run_script_on_two_ranks(script: str, *args: str, timeout: float = 600) -> dict:
+    """Run the test file ``script`` (its ``__main__`` part) under ``mpiexec -n 2`` with
+    ``args``; the JSON it prints last on rank 0."""
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    r = subprocess.run([str(mpiexec), "-n", "2", sys.executable, script, *map(str, args)],
+                       capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def run_cli_process(*args: str, cwd: Path | None = None,

@@ -10,12 +10,11 @@ comparison as JSON, rank 0 only.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_script_on_two_ranks
 
 from sphmpi.parallel import slabs
 
@@ -76,11 +75,7 @@ def compare(tmp: str) -> dict:
 @pytest.mark.mpi
 @pytest.mark.slow
 def test_two_ranks(tmp_path):
-    bin_dir = Path(sys.executable).parent
-    r = subprocess.run([str(bin_dir / "mpiexec"), "-n", "2", sys.executable, __file__,
-                        str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    result = json.loads(r.stdout.strip().splitlines()[-1])
+    result = run_script_on_two_ranks(__file__, tmp_path)
     assert result["same_state"], result
     assert result["rebuilds"][0] == result["rebuilds"][1] >= 1, result
     for chunked, whole in result["requests"]:  # per rank: one neighbour, two messages

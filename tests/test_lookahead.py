@@ -16,12 +16,11 @@ the comparison of one scene as JSON, rank 0 only.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_script_on_two_ranks
 
 #: the wall scene (half domain: x-mirrors) and the free collapse (quarter: x and y
 #: mirrors), small (one level: at R0/dL 12 a ring of 1 R0 is too thin for the coarse
@@ -116,11 +115,7 @@ def test_lookahead_takes_the_same_decisions(scene, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("scene", sorted(SCENES))
 def test_two_ranks(scene, tmp_path):
-    bin_dir = Path(sys.executable).parent
-    r = subprocess.run([str(bin_dir / "mpiexec"), "-n", "2", sys.executable, __file__, scene,
-                        str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    _check(json.loads(r.stdout.strip().splitlines()[-1]))
+    _check(run_script_on_two_ranks(__file__, scene, tmp_path))
 
 
 if __name__ == "__main__":

@@ -11,18 +11,17 @@ comparison as JSON, rank 0 only.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_script_on_two_ranks
 
 from sphmpi.config import ConfigError, load_config
 from sphmpi.parallel.slabs import TIME_BALANCE_SHARE_LIMITS, balanced_cuts, speed_shares
 
-#: the paper's settings on the full domain (R0/dL 20, 13 k particles): the list is
+#: the paper's settings on the full domain (R0/dL 20, 7964 particles): the list is
 #: built once in STEPS steps, so only the time balance's own rebuilds re-cut
 SCENE = ["scene.resolution=20", "scene.standoff=1.2", "scene.liquid_radius=3.0",
          "scene.p_inf=5e6", "scene.symmetry=none"]
@@ -105,11 +104,7 @@ def run_pair(tmp: str) -> dict:
 @pytest.mark.mpi
 @pytest.mark.slow
 def test_two_ranks(tmp_path):
-    bin_dir = Path(sys.executable).parent
-    r = subprocess.run([str(bin_dir / "mpiexec"), "-n", "2", sys.executable, __file__,
-                        str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    result = json.loads(r.stdout.strip().splitlines()[-1])
+    result = run_script_on_two_ranks(__file__, tmp_path)
     work, timed = result["work"], result["time"]
     # the work balance keeps equal shares; the time balance gives the slow rank less
     assert work["shares"] == [0.5, 0.5], result
