@@ -117,10 +117,67 @@ def test_lookahead_takes_the_same_decisions(scene, tmp_path):
 def test_two_ranks(scene, tmp_path):
     _check(run_script_on_two_ranks(__file__, scene, tmp_path))
 
+def mixed_end_verdicts(tmp: str, fail_on_rank_1: bool) -> dict:
+    """One list check of the wall scene with the look-ahead, its quick verdicts forced
+    undecided so that every rank runs the full tests; with ``fail_on_rank_1`` rank 1's
+    test at the step's end says the list may miss a pair while rank 0's passes. Per
+    rank: whether the check says the list holds at the step's end, and which positions
+    it remembers as fully tested ("now", "end" or neither)."""
+    from mpi4py import MPI
+
+    import sphmpi.solver as solver_module
+    from sphmpi.config import load_config
+    from sphmpi.solver import Simulation
+
+    comm = MPI.COMM_WORLD
+    cfg = load_config(overrides=[*SCENES["wall"], f"output.dir={tmp}"])
+    sim = Simulation(cfg)
+    for _ in range(20):
+        sim.advance()
+    verdict, extent = solver_module.quick_list_verdict, solver_module.relative_motion_extent
+
+    def extent_failing_on_rank_1(ps, nlist, skin, x, y):  # the end test (solver's call)
+        return 2.0 * skin if fail_on_rank_1 and comm.rank == 1 else extent(ps, nlist, skin,
+                                                                            x, y)
+    solver_module.quick_list_verdict = lambda *args: None
+    solver_module.relative_motion_extent = extent_failing_on_rank_1
+    try:
+        rebuilds = sim.state.n_rebuilds
+        n = sim.ps.n_total
+        x_end, y_end = (a[:n].copy() for a in sim._end_of_step_positions(sim.state.dt))
+        holds = sim._maybe_rebuild(lookahead_dt=sim.state.dt)
+    finally:
+        solver_module.quick_list_verdict, solver_module.relative_motion_extent = verdict, extent
+    checked = sim.nlist.checked_xy[:, :n]
+    remembered = ("now" if np.array_equal(checked, np.stack([sim.ps.x[:n], sim.ps.y[:n]]))
+                  else "end" if np.array_equal(checked, np.stack([x_end, y_end])) else "")
+    return {"holds": comm.allgather(holds), "remembered": comm.allgather(remembered),
+            "rebuilt": sim.state.n_rebuilds - rebuilds,
+            "end_differs": bool(comm.allreduce(int(not np.array_equal(x_end, sim.ps.x[:n]))))}
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+def test_end_verdict_is_remembered_only_if_every_rank_passed(tmp_path):
+    """The mixed case of the look-ahead's full test: a rank whose test at the step's
+    end passed must not remember it while another's failed (the ranks judge by maxima
+    over each other's remembered tests, so all must remember the same), and no rank
+    may skip the end-of-step check."""
+    both_pass = run_script_on_two_ranks(__file__, "mixed-pass", tmp_path)
+    assert both_pass["end_differs"] and both_pass["rebuilt"] == 0, both_pass
+    assert both_pass == {**both_pass, "holds": [True, True], "remembered": ["end", "end"]}
+    mixed = run_script_on_two_ranks(__file__, "mixed-fail", tmp_path)
+    assert mixed["rebuilt"] == 0, mixed  # the list holds now: no rebuild this call
+    assert mixed["holds"] == [False, False], mixed
+    assert mixed["remembered"] == ["now", "now"], mixed  # the test of the current positions
+
 
 if __name__ == "__main__":
     from mpi4py import MPI
 
-    result = compare(sys.argv[1], sys.argv[2])
+    if sys.argv[1].startswith("mixed-"):
+        result = mixed_end_verdicts(sys.argv[2], fail_on_rank_1=sys.argv[1] == "mixed-fail")
+    else:
+        result = compare(sys.argv[1], sys.argv[2])
     if MPI.COMM_WORLD.rank == 0:
         print(json.dumps(result))
