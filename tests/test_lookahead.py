@@ -165,7 +165,8 @@ def test_end_verdict_is_remembered_only_if_every_rank_passed(tmp_path):
     may skip the end-of-step check."""
     both_pass = run_script_on_two_ranks(__file__, "mixed-pass", tmp_path)
     assert both_pass["end_differs"] and both_pass["rebuilt"] == 0, both_pass
-    assert both_pass == {**both_pass, "holds": [True, True], "remembered": ["end", "end"]}
+    assert both_pass["holds"] == [True, True], both_pass
+    assert both_pass["remembered"] == ["end", "end"], both_pass
     mixed = run_script_on_two_ranks(__file__, "mixed-fail", tmp_path)
     assert mixed["rebuilt"] == 0, mixed  # the list holds now: no rebuild this call
     assert mixed["holds"] == [False, False], mixed

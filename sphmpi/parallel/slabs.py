@@ -331,11 +331,11 @@ class SlabDomain:
         return not len(inner) or bool(inner.min() >= self.halo_width)
 
     def _check_slab_widths(self) -> None:
-        inner = np.diff(self.cuts[1:-1])
         if not self._slabs_fit(self.cuts):
             raise DecompositionError(
-                f"{self.size} ranks make slabs {inner.min():.3e} m wide, narrower than the "
-                f"halo ({self.halo_width:.3e} m): use fewer ranks or a higher resolution")
+                f"{self.size} ranks make slabs {np.diff(self.cuts[1:-1]).min():.3e} m wide, "
+                f"narrower than the halo ({self.halo_width:.3e} m): use fewer ranks or a "
+                f"higher resolution")
 
     def migrate(self, ps: ParticleSet) -> None:
         """Send every owned particle that left this rank's slab to the rank whose slab
