@@ -64,7 +64,7 @@ from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_cons
                                    update_eos)
 from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, TIME_BALANCE_STEPS, SlabDomain,
-                                   balanced_cuts, particle_work)
+                                   balanced_cuts, particle_work, recut_pays)
 from sphmpi.physics.eos import tait_b
 from sphmpi.scene.boundary import ring_inner_radius, set_farfield_velocity, sink_fit_sums
 from sphmpi.scene.geometry import build_particles, scene_geometry
@@ -221,14 +221,19 @@ class Simulation:
         self._end_x, self._end_y = np.empty(0), np.empty(0)
         #: the per-step reductions' own buffers (SlabDomain.reduce_in_place): the list's
         #: motion bounds (d2, moved2, extent; now, then at the step's end) and, at the
-        #: end of a time-balance window, this rank's busy seconds and minus them; the
-        #: CFL limits and ring radius (vmax, amax, -r); the far-field fit's sums (num, den)
-        self._step_bounds, self._step_limits, self._step_sums = (np.zeros(8), np.zeros(3),
+        #: end of a time-balance window, the busy seconds this rank's speed estimate
+        #: gives for the window's work, minus them and its last re-cut's seconds; the CFL limits and ring radius (vmax, amax, -r); the
+        #: far-field fit's sums (num, den)
+        self._step_bounds, self._step_limits, self._step_sums = (np.zeros(9), np.zeros(3),
                                                                  np.zeros(2))
         #: with parallel.balance = "time": the step at which the balance window began,
-        #: and whether the next rebuild re-balances by the speeds measured over it
+        #: the work [pair-steps] done in it up to step _work_step, whether the next
+        #: rebuild re-balances by the ranks' speeds, and the wall seconds [s] of the
+        #: last rebuild that made new cuts (0 before one)
         self._balance_window_step = 0
+        self._window_work, self._work_step = 0.0, 0
         self._rebalance_by_speed = False
+        self._recut_seconds = 0.0
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init, self.geo.refined)
@@ -393,17 +398,24 @@ class Simulation:
     def _rebuild(self) -> NeighbourList:
         """Migrate, re-balance, sort owned particles by cell, new halo and Verlet list."""
         ps, geo, dom = self.ps, self.geo, self.domain
+        t0 = wallclock.perf_counter()
         self._check_positions()
         old = getattr(self, "nlist", None)  # None at the first build: count particles
+        work = None if old is None else self._particle_work(old.pair_start)
+        if work is not None:
+            self._accrue_window_work(float(work.sum()))
         measured, self._rebalance_by_speed = self._rebalance_by_speed, False
-        if dom.rebalance_if_needed(ps, None if old is None else self._particle_work(
-                old.pair_start), measured) or measured:
+        recut = dom.rebalance_if_needed(ps, work, measured)
+        if recut or measured:
             self._start_balance_window()
         dom.migrate(ps)
         sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)
         self._moved2 = 0.0
-        return build_neighbour_list(ps, geo.support, geo.skin, sort=False, refined=geo.refined)
+        nlist = build_neighbour_list(ps, geo.support, geo.skin, sort=False, refined=geo.refined)
+        if recut and old is not None:  # the first build's cost includes loading the code
+            self._recut_seconds = wallclock.perf_counter() - t0
+        return nlist
 
     def _particle_work(self, pair_start: np.ndarray) -> np.ndarray:
         """Each owned particle's work per step in listed pairs, for the load balance
@@ -503,19 +515,22 @@ class Simulation:
             bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
         window_ends = (dom.balance == "time" and dom.size > 1 and
                        self.state.step - self._balance_window_step >= TIME_BALANCE_STEPS)
-        bounds[6] = dom.busy_seconds() if window_ends else 0.0
-        bounds[7] = -bounds[6]
+        predicted = 0.0
+        if window_ends:
+            # the window's work, were the estimate of this rank's speed right: what
+            # the ranks compare (one slow window moves the estimate only half way)
+            work = self._accrue_window_work(float(self._particle_work(nlist.pair_start).sum()))
+            predicted = dom.fold_balance_window(work)
+            predicted = predicted if math.isfinite(predicted) else 0.0
+            self._start_balance_window()
+        bounds[6], bounds[7], bounds[8] = predicted, -predicted, self._recut_seconds
         dom.reduce_in_place(bounds, MPI.MAX)
         stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin, nlist.max_motion)
-        if window_ends:
-            # the busiest and the least busy rank against their mean (the mean of the
-            # two: exact for two ranks); beyond the threshold, a rebuild that
-            # re-balances by the measured speeds
-            busiest, least = bounds[6], -bounds[7]
-            if busiest > (1.0 + dom.rebalance_threshold) * 0.5 * (busiest + least):
-                stale = self._rebalance_by_speed = True
-            else:
-                self._start_balance_window()
+        if window_ends and recut_pays(bounds[6], -bounds[7], dom.rebalance_threshold,
+                                      bounds[8]):
+            # a rebuild that re-balances by the estimated speeds (the same verdict on
+            # every rank: reduced values only)
+            stale = self._rebalance_by_speed = True
         stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin,
                                           nlist.max_motion)
         self._moved2 = bounds[0]
@@ -551,10 +566,18 @@ class Simulation:
         return not (stale or stale_at_end)
 
     def _start_balance_window(self) -> None:
-        """Measure the ranks' busy seconds afresh from this step (parallel.balance =
-        "time")."""
+        """Measure the ranks' busy seconds and work afresh from this step
+        (parallel.balance = "time")."""
         self.domain.start_balance_window()
-        self._balance_window_step = self.state.step
+        self._balance_window_step = self._work_step = self.state.step
+        self._window_work = 0.0
+
+    def _accrue_window_work(self, work_per_step: float) -> float:
+        """Add the work of the steps since _work_step, each ``work_per_step`` [pairs]
+        (the list's until now), to the window's; returns the window's [pair-steps]."""
+        self._window_work += work_per_step * (self.state.step - self._work_step)
+        self._work_step = self.state.step
+        return self._window_work
 
     def _end_of_step_positions(self, dt: float, n: int | None = None
                                ) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,8 @@ import pytest
 from conftest import run_script_on_two_ranks
 
 from sphmpi.config import ConfigError, load_config
-from sphmpi.parallel.slabs import TIME_BALANCE_SHARE_LIMITS, balanced_cuts, speed_shares
+from sphmpi.parallel.slabs import (TIME_BALANCE_SHARE_LIMITS, SlabDomain, balanced_cuts,
+                                   recut_pays, speed_shares)
 
 #: the paper's settings on the full domain (R0/dL 20, 7964 particles): the list is
 #: built once in STEPS steps, so only the time balance's own rebuilds re-cut
@@ -44,19 +45,47 @@ def test_cuts_give_each_slab_its_share_of_the_work():
 
 
 def test_speed_shares_follow_work_per_second_within_limits():
-    # rank 1 did the same work in twice the time: half the speed
-    np.testing.assert_allclose(speed_shares(np.array([100.0, 100.0]), np.array([1.0, 2.0])),
-                               [2 / 3, 1 / 3])
-    # rank 0 did twice the work in the same time
-    np.testing.assert_allclose(speed_shares(np.array([200.0, 100.0]), np.array([1.0, 1.0])),
-                               [2 / 3, 1 / 3])
+    # rank 1 takes twice the time per unit of work: half the speed
+    np.testing.assert_allclose(speed_shares(np.array([1.0, 2.0])), [2 / 3, 1 / 3])
     # a rank 20x slower (1/21 of the speed) is held at the lower limit, then the shares
     # are renormalised
     lo = TIME_BALANCE_SHARE_LIMITS[0] / 2
-    s = speed_shares(np.array([1.0, 1.0]), np.array([1.0, 20.0]))
+    s = speed_shares(np.array([1.0, 20.0]))
     assert s.sum() == pytest.approx(1.0) and s[1] == pytest.approx(lo / (lo + 20 / 21))
-    # nothing measured yet: equal shares
-    np.testing.assert_array_equal(speed_shares(np.zeros(2), np.zeros(2)), [0.5, 0.5])
+    # a rank without an estimate yet: equal shares
+    np.testing.assert_array_equal(speed_shares(np.array([1.0, np.nan])), [0.5, 0.5])
+
+
+def test_the_speed_estimate_moves_half_way_each_window(monkeypatch):
+    from mpi4py import MPI
+
+    from sphmpi.log import ensure_mpi
+
+    ensure_mpi()
+    dom = SlabDomain(MPI.COMM_SELF, "x", 1.0, 0.03, balance="time")
+    assert np.isnan(dom.seconds_per_work)
+    busy = iter([2.0, 4.0, 4.0, 9.0])  # the windows' busy seconds [s]
+    monkeypatch.setattr(dom, "busy_seconds", lambda: next(busy))
+    # the first window is the estimate: 2 s for 100 pair-steps
+    assert dom.fold_balance_window(100.0) == pytest.approx(2.0)
+    # a window twice as slow moves it half way: 0.03 s a pair-step
+    assert dom.fold_balance_window(100.0) == pytest.approx(3.0)
+    assert dom.seconds_per_work == pytest.approx(0.03)
+    # per unit of work, whatever the window's work: 4 s for 200 is 0.02, half way 0.025
+    assert dom.fold_balance_window(200.0) == pytest.approx(5.0)
+    # a window without work says nothing
+    assert dom.fold_balance_window(0.0) == 0.0 and dom.seconds_per_work == pytest.approx(0.025)
+
+
+def test_a_recut_must_pay_for_its_rebuild():
+    # predicted busy 1.10 s against 0.90 s: the busiest is 0.1 s (10%) above the mean
+    assert recut_pays(1.10, 0.90, 0.03, 0.0)
+    assert recut_pays(1.10, 0.90, 0.03, 0.099)
+    # the last re-cut took longer than the wait it would remove
+    assert not recut_pays(1.10, 0.90, 0.03, 0.101)
+    # below the threshold, however cheap
+    assert not recut_pays(1.02, 0.98, 0.03, 0.0)
+    assert recut_pays(1.04, 0.96, 0.03, 0.0)
 
 
 def test_balance_option_is_validated():
@@ -90,6 +119,7 @@ def run_pair(tmp: str) -> dict:
         state = {f: comm.allgather(getattr(ps, f)[:n].copy()) for f in ("pid", "x", "vx", "rho")}
         runs[balance] = {"n_local": comm.allgather(n), "shares": sim.domain.shares.tolist(),
                          "n_rebalances": sim.domain.n_rebalances,
+                         "recut_seconds": comm.allgather(sim._recut_seconds),
                          "state": {f: np.concatenate(v) for f, v in state.items()}}
         sim.domain.close()
     a, b = runs["work"]["state"], runs["time"]["state"]
@@ -110,6 +140,8 @@ def test_two_ranks(tmp_path):
     assert work["shares"] == [0.5, 0.5], result
     assert timed["n_rebalances"] >= 1 and timed["shares"][1] < 0.42, result
     assert timed["n_local"][1] < 0.85 * timed["n_local"][0], result
+    # the re-cuts' cost was measured (it gates the next), on every rank
+    assert min(timed["recut_seconds"]) > 0.0, result
     assert abs(work["n_local"][1] - work["n_local"][0]) < 0.1 * sum(work["n_local"]), result
     # the same run up to the order of the sums
     assert result["same_particles"], result

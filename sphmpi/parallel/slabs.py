@@ -15,9 +15,11 @@ At every neighbour-list rebuild (all ranks together):
    ``rebalance_threshold``, new cuts from the weighted quantiles of all
    coordinates. With ``parallel.balance = "work"`` every rank's share is the
    same; with ``"time"`` (LAMMPS's ``fix balance ... weight time``) each rank's
-   share follows its measured speed, work done per second outside the MPI waits
-   over the last TIME_BALANCE_STEPS steps, so that a core that runs slower (a
-   host's other tenants) is given less;
+   share follows its estimated speed, work done per second outside the MPI waits
+   (an exponential average over windows of TIME_BALANCE_STEPS steps), so that a
+   core that runs slower (a host's other tenants) is given less. The ranks then
+   re-cut when, by those estimates, the busiest would pass the mean by the
+   threshold and by more than the last re-cut cost (``recut_pays``);
 2. migration: each owned particle that left its rank's slab goes to the rank
    whose slab holds it (an ``Alltoall`` of the counts, then point-to-point
    messages between the ranks that have something to send; any distance, so
@@ -68,6 +70,10 @@ EAGER_MESSAGE_BYTES = 8000
 #: steps over which ``parallel.balance = "time"`` measures each rank's speed before
 #: it compares them (benchmarks/NOTES.md 27)
 TIME_BALANCE_STEPS = 100
+#: weight of the newest window in each rank's running estimate of its seconds per
+#: unit of work (an exponential average over the windows: a core that runs slower for
+#: one window moves the estimate half way, one that stays slower moves it all the way)
+TIME_BALANCE_WEIGHT = 0.5
 #: with ``parallel.balance = "time"``, no rank's share of the work goes below half or
 #: above twice the equal share (one slow window must not empty a slab)
 TIME_BALANCE_SHARE_LIMITS = (0.5, 2.0)
@@ -106,18 +112,34 @@ def ranks_and_cores_on_node(comm: MPI.Comm) -> tuple[int, int]:
         node.Free()
 
 
-def speed_shares(work: np.ndarray, busy: np.ndarray) -> np.ndarray:
-    """Each rank's share (size,) of the total work by its measured speed: ``work``
-    (size,) per step [pairs] over ``busy`` (size,) [s], its seconds outside the MPI
-    waits over the same steps; each share kept within TIME_BALANCE_SHARE_LIMITS of
-    the equal share, the shares summing to 1."""
-    size = len(work)
-    speed = work / np.maximum(busy, 1e-30)
+def speed_shares(seconds_per_work: np.ndarray) -> np.ndarray:
+    """Each rank's share (size,) of the total work by its measured speed, the inverse
+    of its ``seconds_per_work`` (size,) [s per pair-step] outside the MPI waits; each
+    share kept within TIME_BALANCE_SHARE_LIMITS of the equal share, the shares summing
+    to 1 (equal shares while a rank has no estimate)."""
+    size = len(seconds_per_work)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = 1.0 / seconds_per_work
     if not np.all(np.isfinite(speed)) or speed.sum() <= 0:
         return np.full(size, 1.0 / size)
     lo, hi = TIME_BALANCE_SHARE_LIMITS
     shares = np.clip(speed / speed.sum(), lo / size, hi / size)
     return shares / shares.sum()
+
+
+def recut_pays(busiest: float, least: float, threshold: float, recut_seconds: float) -> bool:
+    """Whether new cuts by the estimated speeds pay (``parallel.balance = "time"``).
+
+    ``busiest`` and ``least`` are the largest and smallest busy seconds [s] that the
+    ranks' estimates (:meth:`SlabDomain.fold_balance_window`) predict for a window's
+    work as it is cut now; the busiest rank's excess over their mean (the mean of all
+    ranks for two) is what the others would wait for it. A re-cut removes that from
+    the next window at best, and costs a rebuild with a migration, about
+    ``recut_seconds`` [s] (what the last one took; 0 before the first). So the excess
+    must pass both ``threshold`` of the mean and that cost."""
+    mean = 0.5 * (busiest + least)
+    excess = busiest - mean
+    return excess > threshold * mean and excess > recut_seconds
 
 
 class DecompositionError(ConfigError):
@@ -240,6 +262,9 @@ class SlabDomain:
         self.wait_seconds = 0.0
         #: (MPI.Wtime(), wait_seconds) when the current balance window began
         self._window_started = (MPI.Wtime(), 0.0)
+        #: this rank's running estimate of its busy seconds per unit of work [s per
+        #: pair-step] (fold_balance_window; nan before the first window)
+        self.seconds_per_work = float("nan")
         self._send_idx: list[np.ndarray] = []
         self._send_buf: list[np.ndarray] = []
         self._recv_buf: list[np.ndarray] = []
@@ -289,6 +314,17 @@ class SlabDomain:
     def start_balance_window(self) -> None:
         """Start measuring :meth:`busy_seconds` afresh (after new cuts)."""
         self._window_started = (MPI.Wtime(), self.wait_seconds)
+
+    def fold_balance_window(self, work: float) -> float:
+        """Fold the window's :meth:`busy_seconds` for ``work`` [pair-steps] done in it
+        into ``seconds_per_work`` (TIME_BALANCE_WEIGHT to the window); returns the
+        busy seconds [s] the estimate gives for that work."""
+        if work > 0:
+            per_work = self.busy_seconds() / work
+            old = self.seconds_per_work
+            self.seconds_per_work = per_work if np.isnan(old) else \
+                old + TIME_BALANCE_WEIGHT * (per_work - old)
+        return self.seconds_per_work * work
 
     def sum(self, values: np.ndarray | float) -> np.ndarray | float:
         """Sum over ranks (scalars or arrays, element-wise)."""
@@ -413,9 +449,8 @@ class SlabDomain:
 
         ``work`` (n_local,) is each owned particle's work in units of one pair
         (see :func:`particle_work`); None counts particles. ``measured`` (balance =
-        "time", when the ranks' :meth:`busy_seconds` since the window began differ by
-        more than the threshold): first the shares from the ranks' speeds, this
-        work over those seconds (:func:`speed_shares`).
+        "time", when a re-cut pays by the ranks' estimates, :func:`recut_pays`): first
+        the shares from the ranks' ``seconds_per_work`` (:func:`speed_shares`).
         """
         if self.size == 1:
             return False
@@ -423,9 +458,9 @@ class SlabDomain:
         w = np.ones(nl) if work is None else np.ascontiguousarray(work[:nl], dtype=np.float64)
         # a buffer Allgather: the pickled allgather of one float took ~50 us a rebuild
         totals = np.empty((self.size, 2))
-        self._wait(self.comm.Allgather, np.array([w.sum(), self.busy_seconds()]), totals)
+        self._wait(self.comm.Allgather, np.array([w.sum(), self.seconds_per_work]), totals)
         if measured:
-            self.shares = speed_shares(totals[:, 0], totals[:, 1])
+            self.shares = speed_shares(totals[:, 1])
         work_r = totals[:, 0]
         mean = float(work_r.mean())
         # each rank's work over what its share asks of it (shares * size is 1.0 exactly
