@@ -29,14 +29,17 @@ cell-ordered storage makes nearly true)::
 Machine rates, measured here in the same run on one core: a scalar FMA
 throughput loop (8 independent chains, numba, no vectorisation) and a STREAM
 triad a = b + s c (numba) over arrays as large as the scene's working set,
-and over 3 GiB (DRAM: beyond the caches). The vector peak (AVX-512,
-2 FMA units: 32 flop/cycle) is quoted from the clock, not measured.
+and over 3 GiB (DRAM: beyond the caches), then the same over 3 GiB on every core
+at once (one process per core), the bandwidth that the ranks of a run on every core
+share. The vector peak (AVX-512, 2 FMA units: 32 flop/cycle) is quoted from the
+clock, not measured.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import multiprocessing
 import os
 import statistics
 import sys
@@ -110,6 +113,23 @@ def triad_bandwidth(total_bytes: float, repeats: int) -> float:
     return max(rates)
 
 
+def _triad_on_core(args: tuple[int, float, int]) -> float:
+    """triad_bandwidth on core ``args[0]`` (a worker process of triad_on_all_cores)."""
+    core, total_bytes, repeats = args
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {core})
+    return triad_bandwidth(total_bytes, repeats)
+
+
+def triad_on_all_cores(total_bytes: float, repeats: int) -> list[float]:
+    """The triad bandwidth [GB/s] of each core (one process per core, all at once, each
+    over 3 arrays of ``total_bytes``): what the ranks of a run on every core share."""
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else \
+        list(range(os.cpu_count() or 1))
+    with multiprocessing.get_context("spawn").Pool(len(cores)) as pool:
+        return pool.map(_triad_on_core, [(c, total_bytes, repeats) for c in cores])
+
+
 def clock_ghz() -> float:
     try:
         with open("/proc/cpuinfo") as f:
@@ -155,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     working_set = max(STORED_BYTES * c.sim.n_particles for c in cases)
     triad = triad_bandwidth(working_set, args.repeats)
     triad_dram = triad_bandwidth(3 * 2**30, args.repeats)
+    triad_dram_all = triad_on_all_cores(3 * 2**30, args.repeats)
     ghz = clock_ghz()
     lines = [
         "# The floor: operations and memory traffic per particle-step", "",
@@ -168,7 +189,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{4 * ghz:.1f}); AVX-512 vector peak {32 * ghz:.0f} GFLOP/s (clock x 32, not "
         f"measured); measured STREAM triad **{triad:.1f} GB/s** over a working set of the "
         f"scene's size ({working_set / 1e6:.0f} MB, {STORED_BYTES} B per particle), "
-        f"{triad_dram:.1f} GB/s over 3 GiB (beyond any cache).", "",
+        f"{triad_dram:.1f} GB/s over 3 GiB (beyond any cache). All {len(triad_dram_all)} "
+        f"cores at once, each over 3 GiB: "
+        f"{' + '.join(f'{b:.1f}' for b in triad_dram_all)} = {sum(triad_dram_all):.1f} GB/s, "
+        f"{sum(triad_dram_all) / triad_dram:.2f}x one core: a run on every core shares "
+        "that.", "",
         "| method | pairs/particle in support (half) | listed pairs/particle (half) | flop per "
         "particle-step | bytes per particle-step (floor) | particle-steps per CPU-s | "
         "GFLOP/s | of scalar | of AVX-512 peak | GB/s (floor) | of triad |",
