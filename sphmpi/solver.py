@@ -738,7 +738,8 @@ class Simulation:
                             self.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
                             grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                             geo.support, self.cfg.sph.rho0, self.b, wsum, pw,
-                            ps.level if geo.refined else None, self._probe_reach_moved())
+                            ps.level if geo.refined else None, self._probe_reach_moved(),
+                            g.probe_rows, g.probe_spacing)
 
     def _probe_reach_moved(self) -> float:
         """How far [m] a particle may have moved from its place in the list's grid: the

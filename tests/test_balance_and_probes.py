@@ -8,16 +8,23 @@
 - ``fluid_fraction_at_points`` with a phi cap classifies void points exactly as
   the full sum does;
 - the wall probe's peak is that of the every-step samples, however seldom
-  (output.every) they are summed over ranks.
+  (output.every) they are summed over ranks;
+- the wall probe's rows (a particle visits only the points within its support)
+  give the sums of a scan of every point, bit for bit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import make_particles
 
 from sphmpi.config import load_config
-from sphmpi.diagnostics.probes import VOID_PHI, fluid_fraction_at_points
+from sphmpi.diagnostics.probes import (VOID_PHI, fluid_fraction_at_points, liquid_shepard_sums,
+                                       make_probe_grids)
+from sphmpi.numerics.neighbours import build_neighbour_list
+from sphmpi.physics.eos import tait_b
+from sphmpi.scene.geometry import scene_geometry
 from sphmpi.parallel.slabs import balanced_cuts, particle_work
 from sphmpi.solver import Simulation
 
@@ -149,6 +156,40 @@ def test_probe_peak_does_not_depend_on_when_samples_are_summed() -> None:
         runs.append((s["peak_wall_pressure"], s["peak_wall_pressure_time"], s["n_steps"]))
     assert runs[0][0] > 2 * 5e7  # a real peak, well above P_inf
     assert runs[1] == runs[0] and runs[2] == runs[0]
+
+
+@pytest.mark.parametrize("sets", [
+    ["scene.resolution=133", "scene.symmetry=none"],  # ~1150 points on the wall
+    ["scene.resolution=133", "scene.symmetry=half"],  # x > 0 only
+    ["scene.resolution=60", "scene.standoff=none", "scene.symmetry=quarter"],  # no wall
+])
+def test_probe_rows_give_the_sums_of_every_point(sets: list[str]) -> None:
+    cfg = load_config(overrides=sets)
+    geo = scene_geometry(cfg)
+    g = make_probe_grids(geo, cfg.mirror_planes)
+    n_points, rows = len(g.probe_x), g.probe_rows
+    assert rows[0] == 0 and rows[-1] == n_points and np.all(np.diff(rows) > 0)
+    for first, end in zip(rows[:-1], rows[1:]):  # one y a row, x evenly spaced
+        assert np.all(g.probe_y[first:end] == g.probe_y[first])
+        np.testing.assert_allclose(np.diff(g.probe_x[first:end]), g.probe_spacing, rtol=1e-9)
+    np.testing.assert_allclose(np.diff(g.probe_y[rows[:-1]]), g.probe_spacing, rtol=1e-9)
+    # liquid on a jittered lattice of the scene's spacing over the probe and a support
+    rng = np.random.default_rng(7)
+    dl, reach = geo.dl, geo.support + geo.dl
+    ax = np.arange(g.probe_x.min() - reach, g.probe_x.max() + reach, dl)
+    ay = np.arange(g.probe_y.min() - reach, g.probe_y.max() + reach, dl)
+    x, y = (a.ravel() + rng.uniform(-0.2, 0.2, a.size) * dl for a in np.meshgrid(ax, ay))
+    ps = make_particles(x, y, rho=rng.uniform(990.0, 1030.0, len(x)), dl=dl)
+    grid = build_neighbour_list(ps, geo.support, geo.skin).grid
+    sums = np.zeros((2, 2, n_points))
+    for k, (r, spacing) in enumerate(((None, 0.0), (rows, g.probe_spacing))):
+        liquid_shepard_sums(g.probe_x, g.probe_y, ps.x, ps.y, ps.m, ps.rho, ps.kind,
+                            np.arange(ps.n_total), grid.cell_start, grid.cell_index, grid.x0,
+                            grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
+                            geo.support, cfg.sph.rho0, tait_b(cfg.sph.rho0, cfg.sph.c0),
+                            sums[k, 0], sums[k, 1], None, 0.0, r, spacing)
+    assert np.all(sums[0, 0] > 0.5)  # every point under liquid
+    np.testing.assert_array_equal(sums[1], sums[0])
 
 
 def test_particle_rows_are_reserved_and_appended_in_place() -> None:

@@ -51,6 +51,11 @@ class ProbeGrids:
     void_cell_area: float
     probe_x: np.ndarray
     probe_y: np.ndarray
+    #: the probe's points as rows: row r is probe_x[probe_rows[r]:probe_rows[r + 1]], all
+    #: at one y, x ascending in steps of probe_spacing [m], the rows' y ascending in the
+    #: same steps (n_rows + 1,)
+    probe_rows: np.ndarray
+    probe_spacing: float
 
 
 def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> ProbeGrids:
@@ -81,10 +86,14 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
     if "y" in mirrors:
         inside &= gy > 0
         disc &= py > 0
+    # row-major: the disc's points on one grid row are a run of consecutive columns
+    probe_y = np.ascontiguousarray(py[disc])
+    rows = np.concatenate([[0], np.flatnonzero(np.diff(probe_y)) + 1, [len(probe_y)]])
     return ProbeGrids(
         void_x=np.ascontiguousarray(gx[inside]), void_y=np.ascontiguousarray(gy[inside]),
         void_cell_area=s * s,
-        probe_x=np.ascontiguousarray(px[disc]), probe_y=np.ascontiguousarray(py[disc]),
+        probe_x=np.ascontiguousarray(px[disc]), probe_y=probe_y,
+        probe_rows=rows.astype(np.int64), probe_spacing=sp,
     )
 
 
@@ -205,7 +214,7 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
 @njit(cache=True)
 def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0,
                         size, ncx, ncy, kernel_code, h, support, rho0, b, wsum_liquid,
-                        pw_liquid, level=None, moved=0.0):
+                        pw_liquid, level=None, moved=0.0, rows=None, spacing=0.0):
     """Per sample point (gx, gy) [m] of a small patch (the wall probe disc), over the
     liquid: wsum = sum (m/rho) W [-] and pw = sum (m/rho) P W [Pa], added into
     ``wsum_liquid`` and ``pw_liquid``; P is the Tait pressure of rho (``rho0``
@@ -219,6 +228,13 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
     particle ~100 times and takes its power 7 ~50 times; here each once, and only
     this rank's liquid particles are visited, so the ranks that meet under the
     cavity share the work (benchmarks/NOTES.md 24).
+
+    With ``rows`` and ``spacing`` [m] (ProbeGrids.probe_rows, probe_spacing: the
+    points as rows of one y, evenly spaced in y and x) a particle visits only the points
+    of the rows within its support, and of those the run of columns that can be:
+    at R0/dL 133 (full domain) the probe has 1110 points in 27 rows, of which a
+    support holds at most ~85 (Lucy, 1.3 dL) or ~340 (Wendland C2, 2.6 dL). The
+    same sums bit for bit (each point still adds its particles in their order).
     """
     n_points = len(gx)
     if n_points == 0:
@@ -237,6 +253,12 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
     cx_hi = min(int(math.floor((x_hi + reach - x0) / size)), ncx - 1)
     cy_lo = max(int(math.floor((y_lo - reach - y0) / size)), 0)
     cy_hi = min(int(math.floor((y_hi + reach - y0) / size)), ncy - 1)
+    if rows is not None:
+        # each row's first point as a column of the grid from x_lo
+        n_rows = len(rows) - 1
+        col0 = np.empty(n_rows, dtype=np.int64)
+        for r in range(n_rows):
+            col0[r] = int(round((gx[rows[r]] - x_lo) / spacing))
     for cy in range(cy_lo, cy_hi + 1):
         for cx in range(cx_lo, cx_hi + 1):
             c = cy * ncx + cx
@@ -254,14 +276,43 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
                 vol_p = vol * tait_pressure(rho_j, rho0, b)
                 xj = x[j]
                 yj = y[j]
-                for g in range(n_points):
-                    dx = gx[g] - xj
-                    dy = gy[g] - yj
-                    r2 = dx * dx + dy * dy
-                    if r2 < s2_j:
-                        wk = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h_j, cw_j)
-                        wsum_liquid[g] += vol * wk
-                        pw_liquid[g] += vol_p * wk
+                if rows is None:
+                    _add_at_points(gx, gy, 0, n_points, xj, yj, s2_j, kernel_code, inv_h_j,
+                                   cw_j, vol, vol_p, wsum_liquid, pw_liquid)
+                    continue
+                # the rows and columns of the support's square, one more each side for
+                # rounding: the test r2 < s2_j in _add_at_points decides
+                reach_j = math.sqrt(s2_j)
+                r_lo = max(int(math.floor((yj - reach_j - y_lo) / spacing)) - 1, 0)
+                r_hi = min(int(math.ceil((yj + reach_j - y_lo) / spacing)) + 1, n_rows - 1)
+                c_lo = int(math.floor((xj - reach_j - x_lo) / spacing)) - 1
+                c_hi = int(math.ceil((xj + reach_j - x_lo) / spacing)) + 1
+                for r in range(r_lo, r_hi + 1):
+                    first = rows[r]
+                    dy = gy[first] - yj
+                    if dy * dy >= s2_j:  # then r2 >= s2_j at every point of the row
+                        continue
+                    k_lo = max(c_lo - col0[r], 0)
+                    k_hi = min(c_hi - col0[r], rows[r + 1] - first - 1)
+                    if k_lo <= k_hi:
+                        _add_at_points(gx, gy, first + k_lo, first + k_hi + 1, xj, yj, s2_j,
+                                       kernel_code, inv_h_j, cw_j, vol, vol_p, wsum_liquid,
+                                       pw_liquid)
+
+
+@njit(cache=True, inline="always")
+def _add_at_points(gx, gy, first, end, xj, yj, s2_j, kernel_code, inv_h_j, cw_j, vol, vol_p,
+                   wsum_liquid, pw_liquid):
+    """Add one particle's (m/rho) W and (m/rho) P W at the points first..end-1 within
+    its support (squared radius s2_j [m^2])."""
+    for g in range(first, end):
+        dx = gx[g] - xj
+        dy = gy[g] - yj
+        r2 = dx * dx + dy * dy
+        if r2 < s2_j:
+            wk = kernel_w_pre(kernel_code, math.sqrt(r2), inv_h_j, cw_j)
+            wsum_liquid[g] += vol * wk
+            pw_liquid[g] += vol_p * wk
 
 
 #: below this liquid kernel weight a probe point counts as void (P_b = 0); a point
