@@ -222,8 +222,8 @@ class Simulation:
         #: the per-step reductions' own buffers (SlabDomain.reduce_in_place): the list's
         #: motion bounds (d2, moved2, extent; now, then at the step's end) and, at the
         #: end of a time-balance window, the busy seconds this rank's speed estimate
-        #: gives for the window's work, minus them and its last re-cut's seconds; the CFL limits and ring radius (vmax, amax, -r); the
-        #: far-field fit's sums (num, den)
+        #: gives for the window's work, minus them and its last re-cut's seconds; the
+        #: CFL limits and ring radius (vmax, amax, -r); the far-field fit's sums (num, den)
         self._step_bounds, self._step_limits, self._step_sums = (np.zeros(9), np.zeros(3),
                                                                  np.zeros(2))
         #: with parallel.balance = "time": the step at which the balance window began,

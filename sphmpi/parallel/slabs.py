@@ -72,7 +72,7 @@ EAGER_MESSAGE_BYTES = 8000
 TIME_BALANCE_STEPS = 100
 #: weight of the newest window in each rank's running estimate of its seconds per
 #: unit of work (an exponential average over the windows: a core that runs slower for
-#: one window moves the estimate half way, one that stays slower moves it all the way)
+#: one window moves the estimate half way, one that stays slower nears it in a few)
 TIME_BALANCE_WEIGHT = 0.5
 #: with ``parallel.balance = "time"``, no rank's share of the work goes below half or
 #: above twice the equal share (one slow window must not empty a slab)
