@@ -227,11 +227,13 @@ def throughput(resolutions: list[int], ranks_list: list[int], steps: int, repeat
                                                    sets, "paper")
                         t.particles, t.steps = int(s["n_particles"]), int(s["n_steps"])
                         t.extra.setdefault("timing", []).append(s.get("timing", {}))
+                        t.extra.setdefault("balance", []).append(balance_note(s))
                     t.loop.append(loop)
                     t.process.append(wall)
+                    note = t.extra["balance"][-1] if code == "sphmpi" and ranks > 1 else ""
                     log(f"  R0/dL {res} ranks {ranks} {code:7s} repeat {rep + 1}: loop "
                         f"{loop:.3f} s, process {wall:.3f} s ({t.particles} particles, "
-                        f"{t.steps} steps)")
+                        f"{t.steps} steps{note})")
         if n != results[("sphmpi", res, ranks_list[0])].particles:
             log(f"  note: particle counts differ: LAMMPS {n}, sphmpi "
                 f"{results[('sphmpi', res, ranks_list[0])].particles}")
@@ -325,6 +327,18 @@ def time_to_solution(repeats: int, lammps: Path, work: Path, log
     return ours, theirs
 
 
+def balance_note(summary: dict) -> str:
+    """", re-cuts N, waits a / b s, shares p / q" of one sphmpi run's summary.json: how
+    the slabs were balanced (empty for one rank)."""
+    waits = summary.get("wait_seconds") or []
+    if len(waits) < 2:
+        return ""
+    shares = summary.get("work_shares") or []
+    return (f", re-cuts {summary.get('n_rebalances', 'n/a')}, waits "
+            + " / ".join(f"{w:.2f}" for w in waits) + " s, shares "
+            + " / ".join(f"{x:.2f}" for x in shares))
+
+
 def median_repeat_timing(t: Timing) -> dict:
     """summary.json ``timing`` of the repeat whose loop time is the median (sphmpi)."""
     order = sorted(range(len(t.loop)), key=lambda i: t.loop[i])
@@ -409,6 +423,9 @@ def write_report(path: Path, args: argparse.Namespace, thr: dict, wide: tuple | 
     for (code, res, ranks), t in sorted(thr.items()):
         lines.append(f"- {code} R0/dL {res} ranks {ranks}: "
                      + ", ".join(f"{v:.3f}" for v in t.loop))
+        notes = [n for n in t.extra.get("balance", []) if n]
+        if notes:  # the slabs' balance in each repeat, in the same order
+            lines.append("  (" + "; ".join(n.lstrip(", ") for n in notes) + ")")
     if wide:
         o, t = wide
         lines += ["", "## Wendland C2 against LAMMPS with the same cutoff (2.6 dL), 1 rank", "",
