@@ -98,11 +98,14 @@ def scalar_flops(repeats: int) -> float:
     return max(rates)
 
 
-def triad_bandwidth(total_bytes: float, repeats: int) -> float:
-    """STREAM triad bandwidth [GB/s] of one core over 3 arrays of ``total_bytes`` in all."""
+def triad_bandwidth(total_bytes: float, repeats: int, ready=None) -> float:
+    """STREAM triad bandwidth [GB/s] of one core over 3 arrays of ``total_bytes`` in all
+    (``ready()``, if given, is called once the arrays are set up, before the timing)."""
     m = max(int(total_bytes / 24), 1024)
     a, b, c = np.zeros(m), np.ones(m), np.ones(m)
     _triad(a, b, c, 2.0)
+    if ready is not None:
+        ready()
     sweeps = max(1, int(2e9 / (24 * m)))
     rates = []
     for _ in range(repeats):
@@ -113,21 +116,30 @@ def triad_bandwidth(total_bytes: float, repeats: int) -> float:
     return max(rates)
 
 
-def _triad_on_core(args: tuple[int, float, int]) -> float:
-    """triad_bandwidth on core ``args[0]`` (a worker process of triad_on_all_cores)."""
-    core, total_bytes, repeats = args
+def _triad_on_core(core: int, total_bytes: float, repeats: int, start, results) -> None:
+    """triad_bandwidth on ``core``, timed once every worker is set up (``start``, a
+    barrier), put on ``results`` as (core, GB/s): a worker of triad_on_all_cores."""
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {core})
-    return triad_bandwidth(total_bytes, repeats)
+    results.put((core, triad_bandwidth(total_bytes, repeats, start.wait)))
 
 
 def triad_on_all_cores(total_bytes: float, repeats: int) -> list[float]:
-    """The triad bandwidth [GB/s] of each core (one process per core, all at once, each
-    over 3 arrays of ``total_bytes``): what the ranks of a run on every core share."""
+    """The triad bandwidth [GB/s] of each core (one process per core, timed at the same
+    time, each over 3 arrays of ``total_bytes``): what the ranks of a run on every core
+    share."""
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else \
         list(range(os.cpu_count() or 1))
-    with multiprocessing.get_context("spawn").Pool(len(cores)) as pool:
-        return pool.map(_triad_on_core, [(c, total_bytes, repeats) for c in cores])
+    ctx = multiprocessing.get_context("spawn")
+    start, results = ctx.Barrier(len(cores)), ctx.Queue()
+    workers = [ctx.Process(target=_triad_on_core, args=(c, total_bytes, repeats, start,
+                                                        results)) for c in cores]
+    for w in workers:
+        w.start()
+    rates = dict(results.get() for _ in workers)
+    for w in workers:
+        w.join()
+    return [rates[c] for c in cores]
 
 
 def clock_ghz() -> float:
