@@ -230,7 +230,7 @@ def throughput(resolutions: list[int], ranks_list: list[int], steps: int, repeat
                         t.extra.setdefault("balance", []).append(balance_note(s))
                     t.loop.append(loop)
                     t.process.append(wall)
-                    note = t.extra["balance"][-1] if code == "sphmpi" and ranks > 1 else ""
+                    note = t.extra["balance"][-1] if code == "sphmpi" else ""  # "": 1 rank
                     log(f"  R0/dL {res} ranks {ranks} {code:7s} repeat {rep + 1}: loop "
                         f"{loop:.3f} s, process {wall:.3f} s ({t.particles} particles, "
                         f"{t.steps} steps{note})")

@@ -23,9 +23,9 @@ from sphmpi.config import load_config
 from sphmpi.diagnostics.probes import (VOID_PHI, fluid_fraction_at_points, liquid_shepard_sums,
                                        make_probe_grids)
 from sphmpi.numerics.neighbours import build_neighbour_list
+from sphmpi.parallel.slabs import balanced_cuts, particle_work
 from sphmpi.physics.eos import tait_b
 from sphmpi.scene.geometry import scene_geometry
-from sphmpi.parallel.slabs import balanced_cuts, particle_work
 from sphmpi.solver import Simulation
 
 
@@ -159,7 +159,7 @@ def test_probe_peak_does_not_depend_on_when_samples_are_summed() -> None:
 
 
 @pytest.mark.parametrize("sets", [
-    ["scene.resolution=133", "scene.symmetry=none"],  # ~1150 points on the wall
+    ["scene.resolution=133", "scene.symmetry=none"],  # 1110 points on the wall
     ["scene.resolution=133", "scene.symmetry=half"],  # x > 0 only
     ["scene.resolution=60", "scene.standoff=none", "scene.symmetry=quarter"],  # no wall
 ])

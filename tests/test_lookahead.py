@@ -117,6 +117,7 @@ def test_lookahead_takes_the_same_decisions(scene, tmp_path):
 def test_two_ranks(scene, tmp_path):
     _check(run_script_on_two_ranks(__file__, scene, tmp_path))
 
+
 def mixed_end_verdicts(tmp: str, fail_on_rank_1: bool) -> dict:
     """One list check of the wall scene with the look-ahead, its quick verdicts forced
     undecided so that every rank runs the full tests; with ``fail_on_rank_1`` rank 1's
