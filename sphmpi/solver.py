@@ -64,7 +64,7 @@ from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_cons
                                    update_eos)
 from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, TIME_BALANCE_STEPS, SlabDomain,
-                                   balanced_cuts, particle_work, recut_pays)
+                                   distributed_cuts, particle_work, recut_pays)
 from sphmpi.physics.eos import tait_b
 from sphmpi.scene.boundary import ring_inner_radius, set_farfield_velocity, sink_fit_sums
 from sphmpi.scene.geometry import build_particles, scene_geometry
@@ -229,11 +229,12 @@ class Simulation:
         #: with parallel.balance = "time": the step at which the balance window began,
         #: the work [pair-steps] done in it up to step _work_step, whether the next
         #: rebuild re-balances by the ranks' speeds, and the wall seconds [s] of the
-        #: last rebuild that made new cuts (0 before one)
+        #: last rebuild that made new cuts (0 before one), and the excess [s] of the
+        #: busiest rank that the windows since have predicted (recut_pays)
         self._balance_window_step = 0
         self._window_work, self._work_step = 0.0, 0
         self._rebalance_by_speed = False
-        self._recut_seconds = 0.0
+        self._recut_seconds = self._excess_paid = 0.0
         self.wall: AdamiWall | None = (
             AdamiWall(self.geo.kernel_code, self.geo.h, self.geo.support, cfg.sph.rho0,
                       cfg.sph.c0, self.b, self.geo.rho_init, self.geo.refined)
@@ -334,9 +335,8 @@ class Simulation:
             self._moved2 = math.inf  # until the next check: the probes' widest stencils
             dom.exchange_ghosts(ps)
         else:
-            coords = np.concatenate(dom.comm.allgather((ps.x if dom.axis == "x" else ps.y)
-                                                       [: ps.n_local]))
-            dom.cuts = balanced_cuts(coords, dom.size)
+            dom.cuts = distributed_cuts(dom.comm, (ps.x if dom.axis == "x" else ps.y)
+                                        [: ps.n_local], dom.size)
             self.nlist = self._rebuild()
 
     # -- phases -----------------------------------------------------------------
@@ -408,6 +408,7 @@ class Simulation:
         recut = dom.rebalance_if_needed(ps, work, measured)
         if recut or measured:
             self._start_balance_window()
+            self._excess_paid = 0.0  # the waits that the old cuts made
         dom.migrate(ps)
         sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)
@@ -526,11 +527,14 @@ class Simulation:
         bounds[6], bounds[7], bounds[8] = predicted, -predicted, self._recut_seconds
         dom.reduce_in_place(bounds, MPI.MAX)
         stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin, nlist.max_motion)
-        if window_ends and recut_pays(bounds[6], -bounds[7], dom.rebalance_threshold,
-                                      bounds[8]):
-            # a rebuild that re-balances by the estimated speeds (the same verdict on
-            # every rank: reduced values only)
-            stale = self._rebalance_by_speed = True
+        if window_ends:
+            pays, self._excess_paid = recut_pays(bounds[6], -bounds[7],
+                                                 dom.rebalance_threshold, bounds[8],
+                                                 self._excess_paid)
+            if pays:
+                # a rebuild that re-balances by the estimated speeds (the same verdict
+                # on every rank: reduced values only)
+                stale = self._rebalance_by_speed = True
         stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin,
                                           nlist.max_motion)
         self._moved2 = bounds[0]

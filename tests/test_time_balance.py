@@ -20,7 +20,7 @@ from conftest import run_script_on_two_ranks
 
 from sphmpi.config import ConfigError, load_config
 from sphmpi.parallel.slabs import (TIME_BALANCE_SHARE_LIMITS, SlabDomain, balanced_cuts,
-                                   recut_pays, speed_shares)
+                                   distributed_cuts, recut_pays, speed_shares)
 
 #: the paper's settings on the full domain (R0/dL 20, 7964 particles): the list is
 #: built once in STEPS steps, so only the time balance's own rebuilds re-cut
@@ -79,13 +79,66 @@ def test_the_speed_estimate_moves_half_way_each_window(monkeypatch):
 
 def test_a_recut_must_pay_for_its_rebuild():
     # predicted busy 1.10 s against 0.90 s: the busiest is 0.1 s (10%) above the mean
-    assert recut_pays(1.10, 0.90, 0.03, 0.0)
-    assert recut_pays(1.10, 0.90, 0.03, 0.099)
-    # the last re-cut took longer than the wait it would remove
-    assert not recut_pays(1.10, 0.90, 0.03, 0.101)
-    # below the threshold, however cheap
-    assert not recut_pays(1.02, 0.98, 0.03, 0.0)
-    assert recut_pays(1.04, 0.96, 0.03, 0.0)
+    assert recut_pays(1.10, 0.90, 0.03, 0.0) == (True, 0.0)
+    assert recut_pays(1.10, 0.90, 0.03, 0.099) == (True, 0.0)
+    # the last re-cut took longer than the wait it would remove: not yet, the wait noted
+    assert recut_pays(1.10, 0.90, 0.03, 0.101) == (False, pytest.approx(0.1))
+    # below the threshold, however cheap: and what was paid is forgotten
+    assert recut_pays(1.02, 0.98, 0.03, 0.0, paid=5.0) == (False, 0.0)
+    assert recut_pays(1.04, 0.96, 0.03, 0.0) == (True, 0.0)
+
+
+def test_a_lasting_imbalance_recuts_once_its_waits_pass_the_cost():
+    # 0.04 s of excess a window against a re-cut of 0.1 s: the third window re-cuts
+    paid, verdicts = 0.0, []
+    for _ in range(3):
+        pays, paid = recut_pays(1.04, 0.96, 0.03, 0.1, paid)
+        verdicts.append(pays)
+    assert verdicts == [False, False, True] and paid == 0.0
+    # a window under the threshold in between starts the count again
+    paid = 0.0
+    for busiest in (1.04, 1.04, 1.01, 1.04, 1.04):
+        pays, paid = recut_pays(busiest, 2.0 - busiest, 0.03, 0.1, paid)
+        assert not pays
+    assert paid == pytest.approx(0.08)
+
+
+def _lattice_and_random(rank: int, size: int) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """This rank's part of three sets of (coordinates, work): lattice columns (ties) with
+    unit work, uniform coordinates with random work, and a set too small to bin."""
+    rng = np.random.default_rng(11)
+    columns = np.repeat(np.arange(400) * 1e-6, 250)
+    coord, work = rng.uniform(-1e-3, 1e-3, 60000), rng.uniform(2.0, 9.0, 60000)
+    small = rng.uniform(0.0, 1.0, 50)
+    return [(columns[rank::size], None), (coord[rank::size], work[rank::size]),
+            (small[rank::size], None)]
+
+
+@pytest.mark.parametrize("shares", [None, np.array([0.5, 0.5]), np.array([0.31, 0.69]),
+                                    np.array([0.2, 0.5, 0.3])])
+def test_distributed_cuts_are_the_balanced_cuts(shares, monkeypatch):
+    from mpi4py import MPI
+
+    from sphmpi.log import ensure_mpi
+    from sphmpi.parallel import slabs
+
+    ensure_mpi()
+    size = 2 if shares is None else len(shares)
+    sets = _lattice_and_random(0, 1)
+    # 8193 particles one apart, bins of 64: with equal shares the cut's two particles
+    # lie in neighbouring bins (the second starts bin 64)
+    sets.append((np.arange(8193.0), None))
+    for coord, work in sets:
+        np.testing.assert_array_equal(distributed_cuts(MPI.COMM_SELF, coord, size, work, shares),
+                                      balanced_cuts(coord, size, work, shares))
+    # every coordinate the same: all particles gathered
+    same = np.full(1000, 2.0)
+    np.testing.assert_array_equal(distributed_cuts(MPI.COMM_SELF, same, 3),
+                                  balanced_cuts(same, 3))
+    # and the large sets from their bins alone, not by gathering every coordinate
+    monkeypatch.setattr(slabs, "gathered_cuts", None)
+    for coord, work in sets[:2] + sets[3:]:
+        distributed_cuts(MPI.COMM_SELF, coord, size, work, shares)
 
 
 def test_balance_option_is_validated():
@@ -127,8 +180,18 @@ def run_pair(tmp: str) -> dict:
     diff = {f: float(np.max(np.abs(a[f][ia] - b[f][ib])) / np.max(np.abs(a[f])))
             for f in ("x", "vx", "rho")}
     same_ids = bool(np.array_equal(a["pid"][ia], b["pid"][ib]))
+    # the cuts from histograms against those of every coordinate gathered, each rank
+    # holding every other particle (so that the ranks' ranges overlap)
+    cut_errors = []
+    for coord, work in _lattice_and_random(comm.rank, comm.size):
+        whole = np.concatenate(comm.allgather(coord))
+        whole_work = None if work is None else np.concatenate(comm.allgather(work))
+        for shares in (None, np.array([0.27, 0.73])):
+            got = distributed_cuts(comm, coord, 2, work, shares)
+            cut_errors.append(float(np.max(np.abs(got - balanced_cuts(whole, 2, whole_work,
+                                                                        shares))[1:-1])))
     return {k: {f: v for f, v in r.items() if f != "state"} for k, r in runs.items()} | {
-        "relative_difference": diff, "same_particles": same_ids}
+        "relative_difference": diff, "same_particles": same_ids, "cut_errors": cut_errors}
 
 
 @pytest.mark.mpi
@@ -143,6 +206,8 @@ def test_two_ranks(tmp_path):
     # the re-cuts' cost was measured (it gates the next), on every rank
     assert min(timed["recut_seconds"]) > 0.0, result
     assert abs(work["n_local"][1] - work["n_local"][0]) < 0.1 * sum(work["n_local"]), result
+    # the histograms' cuts are those of every coordinate gathered
+    assert result["cut_errors"] == [0.0] * 6, result
     # the same run up to the order of the sums
     assert result["same_particles"], result
     for name, d in result["relative_difference"].items():

@@ -18,8 +18,10 @@ At every neighbour-list rebuild (all ranks together):
    share follows its estimated speed, work done per second outside the MPI waits
    (an exponential average over windows of TIME_BALANCE_STEPS steps), so that a
    core that runs slower (a host's other tenants) is given less. The ranks then
-   re-cut when, by those estimates, the busiest would pass the mean by the
-   threshold and by more than the last re-cut cost (``recut_pays``);
+   re-cut once, by those estimates, the busiest has passed the mean by the
+   threshold for consecutive windows whose summed excess passes the last
+   re-cut's cost (``recut_pays``). The quantiles come from histograms, with only
+   the particles near each cut gathered (``distributed_cuts``);
 2. migration: each owned particle that left its rank's slab goes to the rank
    whose slab holds it (an ``Alltoall`` of the counts, then point-to-point
    messages between the ranks that have something to send; any distance, so
@@ -127,19 +129,31 @@ def speed_shares(seconds_per_work: np.ndarray) -> np.ndarray:
     return shares / shares.sum()
 
 
-def recut_pays(busiest: float, least: float, threshold: float, recut_seconds: float) -> bool:
-    """Whether new cuts by the estimated speeds pay (``parallel.balance = "time"``).
+def recut_pays(busiest: float, least: float, threshold: float, recut_seconds: float,
+               paid: float = 0.0) -> tuple[bool, float]:
+    """Whether new cuts by the estimated speeds pay (``parallel.balance = "time"``), and
+    the waits the imbalance has cost so far.
 
     ``busiest`` and ``least`` are the largest and smallest busy seconds [s] that the
     ranks' estimates (:meth:`SlabDomain.fold_balance_window`) predict for a window's
     work as it is cut now; the busiest rank's excess over their mean (the mean of all
-    ranks for two) is what the others would wait for it. A re-cut removes that from
-    the next window at best, and costs a rebuild with a migration, about
-    ``recut_seconds`` [s] (what the last one took; 0 before the first). So the excess
-    must pass both ``threshold`` of the mean and that cost."""
+    ranks for two) is what the others wait for it in each window that the cuts stay.
+    A re-cut costs a rebuild with a migration, about ``recut_seconds`` [s] (what the
+    last one took; 0 before the first). As in renting skis before buying them, the
+    excess is summed over consecutive windows in which it passes ``threshold`` of the
+    mean, ``paid`` [s] being the sum before this window, and the ranks re-cut once
+    that sum passes the cost: never more than twice the waits of the best choice made
+    in hindsight, while an imbalance of one window that outweighs the re-cut still
+    re-cuts at once (benchmarks/NOTES.md 29).
+
+    Returns (pays, paid): paid [s] with this window's excess, 0 if it is under the
+    threshold (the imbalance is gone) or if a re-cut pays (the caller re-cuts)."""
     mean = 0.5 * (busiest + least)
     excess = busiest - mean
-    return excess > threshold * mean and excess > recut_seconds
+    if not excess > threshold * mean:
+        return False, 0.0
+    paid += excess
+    return (True, 0.0) if paid > recut_seconds else (False, paid)
 
 
 class DecompositionError(ConfigError):
@@ -210,6 +224,83 @@ def balanced_cuts(coord: np.ndarray, size: int, work: np.ndarray | None = None,
             k = int(np.searchsorted(cum, target, side="right"))
             k = min(max(k, 1), n - 1)
             cuts[r] = 0.5 * (srt[k - 1] + srt[k])
+    return cuts
+
+
+def gathered_cuts(comm: MPI.Comm, coord: np.ndarray, size: int,
+                  work: np.ndarray | None = None,
+                  shares: np.ndarray | None = None) -> np.ndarray:
+    """:func:`balanced_cuts` of every rank's ``coord`` (and ``work``) gathered on every
+    rank in rank order (collective over ``comm``)."""
+    return balanced_cuts(np.concatenate(comm.allgather(coord)), size,
+                         None if work is None else np.concatenate(comm.allgather(work)),
+                         shares)
+
+
+#: particles per bin, on average, of the histogram that finds the cuts without gathering
+#: every coordinate (distributed_cuts); only the bins around each cut are gathered
+CUT_BIN_PARTICLES = 64
+
+
+def distributed_cuts(comm: MPI.Comm, coord: np.ndarray, size: int,
+                     work: np.ndarray | None = None,
+                     shares: np.ndarray | None = None) -> np.ndarray:
+    """:func:`balanced_cuts` of every rank's ``coord`` (and ``work``), concatenated in
+    rank order, without gathering them (collective over ``comm``).
+
+    Each rank bins its coordinates over the common range into one bin per
+    CUT_BIN_PARTICLES particles of the whole; the ranks' histograms of work and counts
+    (Allgather, summed in the same order on every rank, so every rank finds the same
+    cuts) tell in which bin each cut's cumulative work falls, and only the particles
+    of the bins from the last non-empty one before it to the first non-empty one after
+    it are gathered, in rank order, and sorted as balanced_cuts sorts them. The cuts
+    are those of balanced_cuts of the concatenation, up to the order of the sums of
+    work (the same bits for unit work, ``work`` None). At R0/dL 133 (563 k particles
+    on two ranks) this replaced gathering and sorting every coordinate, ~50 ms a re-cut
+    (benchmarks/NOTES.md 29)."""
+    n_all = comm.allreduce(len(coord))
+    w = np.ones(len(coord)) if work is None else np.asarray(work, dtype=np.float64)
+    bounds = np.array([-coord.min(), coord.max()] if len(coord) else [-np.inf, -np.inf])
+    comm.Allreduce(MPI.IN_PLACE, bounds, MPI.MAX)
+    lo, hi = -bounds[0], bounds[1]
+    nbins = n_all // CUT_BIN_PARTICLES
+    if size == 1 or nbins < 2 or not hi > lo:  # small, or every coordinate the same
+        return gathered_cuts(comm, coord, size, work, shares)
+    # monotone in the coordinate: bin order is sorted order
+    b = np.minimum(((coord - lo) * (nbins / (hi - lo))).astype(np.int64), nbins - 1)
+    local = np.stack([np.bincount(b, weights=w, minlength=nbins),
+                      np.bincount(b, minlength=nbins).astype(np.float64)])
+    hist = np.empty((comm.Get_size(), 2, nbins))
+    comm.Allgather(local, hist)
+    totals = hist.sum(axis=0)
+    cum_work, cum_count = np.cumsum(totals[0]), np.cumsum(totals[1])
+    filled = np.nonzero(totals[1])[0]
+    starts = None if shares is None else np.cumsum(shares) - shares
+    ranges = []
+    for r in range(1, size):
+        target = r * cum_work[-1] / size if starts is None else starts[r] * cum_work[-1]
+        hit = min(int(np.searchsorted(cum_work, target, side="right")), int(filled[-1]))
+        i = int(np.searchsorted(filled, hit))  # filled[i] >= hit
+        ranges.append((int(filled[max(i - 1, 0)]), int(filled[min(i + 1, len(filled) - 1)]),
+                       target))
+    wanted = np.zeros(nbins, dtype=bool)
+    for first, last, _ in ranges:
+        wanted[first:last + 1] = True
+    mine = wanted[b]
+    rows = np.concatenate(comm.allgather(np.stack([coord[mine], w[mine], b[mine]], axis=1)))
+    cuts = np.empty(size + 1)
+    cuts[0], cuts[-1] = -np.inf, np.inf
+    for r, (first, last, target) in enumerate(ranges, start=1):
+        sel = rows[(rows[:, 2] >= first) & (rows[:, 2] <= last)]
+        order = np.argsort(sel[:, 0], kind="stable")
+        srt = sel[order, 0]
+        before = (cum_work[first - 1], int(cum_count[first - 1])) if first > 0 else (0.0, 0)
+        cum = before[0] + np.cumsum(sel[order, 1])
+        k = before[1] + int(np.searchsorted(cum, target, side="right"))
+        k = min(max(k, 1), n_all - 1) - before[1]
+        if not 1 <= k < len(srt):  # round-off put the cut outside the bins gathered
+            return gathered_cuts(comm, coord, size, work, shares)
+        cuts[r] = 0.5 * (srt[k - 1] + srt[k])
     return cuts
 
 
@@ -468,13 +559,12 @@ class SlabDomain:
         if mean <= 0 or float((work_r / (self.shares * self.size)).max()) / mean - 1.0 \
                 <= self.rebalance_threshold:
             return False
-        coords = np.concatenate(self.comm.allgather(self._coord(ps)[:nl]))
-        all_work = np.concatenate(self.comm.allgather(w))
+        coord = self._coord(ps)[:nl]
         equal = bool(np.all(self.shares == 1.0 / self.size))
-        cuts = balanced_cuts(coords, self.size, all_work, None if equal else self.shares)
+        cuts = distributed_cuts(self.comm, coord, self.size, w, None if equal else self.shares)
         if not equal and not self._slabs_fit(cuts):  # a slab too thin: equal shares
             self.shares = np.full(self.size, 1.0 / self.size)
-            cuts = balanced_cuts(coords, self.size, all_work)
+            cuts = distributed_cuts(self.comm, coord, self.size, w)
         self.cuts = cuts
         self._check_slab_widths()
         self.n_rebalances += 1
