@@ -256,13 +256,15 @@ def distributed_cuts(comm: MPI.Comm, coord: np.ndarray, size: int,
     it are gathered, in rank order, and sorted as balanced_cuts sorts them. The cuts
     are those of balanced_cuts of the concatenation, up to the order of the sums of
     work (the same bits for unit work, ``work`` None). At R0/dL 133 (563 k particles
-    on two ranks) this replaced gathering and sorting every coordinate, ~50 ms a re-cut
-    (benchmarks/NOTES.md 29)."""
-    n_all = comm.allreduce(len(coord))
+    on two ranks) it takes 3-6 ms where gathering and sorting every coordinate took
+    32-62 ms (benchmarks/NOTES.md 29)."""
     w = np.ones(len(coord)) if work is None else np.asarray(work, dtype=np.float64)
+    # buffer reductions (a pickled allgather of one float took ~50 us a rebuild)
     bounds = np.array([-coord.min(), coord.max()] if len(coord) else [-np.inf, -np.inf])
     comm.Allreduce(MPI.IN_PLACE, bounds, MPI.MAX)
-    lo, hi = -bounds[0], bounds[1]
+    count = np.array([len(coord)], dtype=np.int64)
+    comm.Allreduce(MPI.IN_PLACE, count, MPI.SUM)
+    lo, hi, n_all = -bounds[0], bounds[1], int(count[0])
     nbins = n_all // CUT_BIN_PARTICLES
     if size == 1 or nbins < 2 or not hi > lo:  # small, or every coordinate the same
         return gathered_cuts(comm, coord, size, work, shares)
