@@ -865,6 +865,10 @@ class Simulation:
         """
         out = self.cfg.output
         st = self.state
+        # the ranks start the loop's clock together, as LAMMPS times its 'Loop time'
+        # from a barrier: a rank whose set-up ends later makes the others wait in the
+        # set-up, not in the loop (8-41 ms of rank 0's loop at R0/dL 40, NOTES 29)
+        self.domain.barrier()
         t_start = self._loop_started = wallclock.perf_counter()
         t_last = t_start
         if not st.series["time"]:  # a fresh run (a resumed one has its records)

@@ -398,6 +398,12 @@ class SlabDomain:
         call(*args)
         self.wait_seconds += MPI.Wtime() - t0
 
+    def barrier(self) -> None:
+        """Wait until every rank has come here (not counted in ``wait_seconds``: for
+        the start of the time-stepping loop)."""
+        if self.size > 1:
+            self.comm.Barrier()
+
     def busy_seconds(self) -> float:
         """This rank's wall seconds [s] since :meth:`start_balance_window`, less its
         time in blocking MPI calls: what its own work took, on its core."""
