@@ -1,0 +1,96 @@
+"""Steps of the predictor integrator between list rebuilds in one jitted loop (work in
+progress, not yet used by the solver).
+
+The Python step (``Simulation.advance`` then ``track_peak``) calls ~10 jitted kernels
+and ~3 MPI functions a step; on two ranks at R0/dL 40 the interpreter, numba's
+dispatch and mpi4py cost ~85 us of a ~900 us step, on every rank, so they do not halve
+(benchmarks/NOTES.md 29). Here the same kernels run in one ``@njit`` loop, MPI through
+``parallel.native_mpi``; the loop returns to Python when the list check cannot clear
+the list (a rebuild or the full relative-motion test is due), after the ghosts have
+been refreshed, so that Python continues that step.
+
+Per step, as the Python path with ``time.integrator = "predictor"``, a fixed dt, no
+Adami wall, no far-field ring, no symmetry plane:
+
+    kick_drift; pack ghost rows, MPI_Startall; d2, moved2 = displacements since the
+    build and the last full test; MPI_Allreduce (MAX) of the list check's bounds;
+    verdict (neighbours.quick_list_verdict); MPI_Waitall, unpack; update_eos;
+    compute_rates (continuity and momentum); final_kick; the wall probe's sums.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sphmpi.diagnostics.probes import liquid_shepard_sums
+from sphmpi.numerics.integrator import final_kick, kick_drift
+from sphmpi.numerics.neighbours import max_displacement2
+from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.parallel.native_mpi import call_allreduce, call_startall, call_waitall
+from sphmpi.parallel.slabs import pack_rows, unpack_rows
+
+
+@njit(cache=True)
+def _list_clear(d2: float, moved2: float, extent: float, skin: float, max_motion: float
+                ) -> bool:
+    """quick_list_verdict(...) is False: the list holds for certain."""
+    if 4.0 * d2 <= skin * skin:
+        return True
+    if d2 > max_motion * max_motion:
+        return False
+    return extent + 2.0 * math.sqrt(2.0 * moved2) <= skin
+
+
+@njit(cache=True)
+def predictor_steps(k, dt, mpi, handles, statuses, dtype_h, op_h, comm_h,
+                    send0, sbuf0, send1, sbuf1, rbuf0, start0, rbuf1, start1,
+                    x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, p, pob2, cs, m,
+                    xb, yb, cx, cy, has_checked, extent, skin, max_motion,
+                    n_local, n_total, pair_start, pair_j, kernel_code, h, support, alpha, eps,
+                    grad_scale, delta_hc, class_constants, skip_skin, rho0, c0, b,
+                    dynamic_wall, wall_rho_min, bounds, reduced,
+                    probe_x, probe_y, image_of, cell_start, cell_index, gx0, gy0, gsize, ncx,
+                    ncy, probe_rows, probe_spacing, probe_out):
+    """Up to ``k`` predictor steps of size ``dt`` [s]; ``mpi`` the addresses of
+    (MPI_Startall, MPI_Waitall, MPI_Allreduce), ``handles`` the persistent ghost
+    requests (native_mpi.request_handles; empty on one rank, where nothing is sent).
+    ``bounds`` (9,) and ``reduced`` (9,) as the solver's list-check buffer; probe sums
+    of step s go to probe_out[s] (2, n_points). Returns (steps completed, stopped):
+    stopped means the last step was begun and stopped after its ghost refresh, the
+    list not cleared (the reduced bounds in ``reduced``)."""
+    startall, waitall, allreduce = mpi[0], mpi[1], mpi[2]
+    for s in range(k):
+        kick_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n_local, dt,
+                   dynamic_wall, wall_rho_min)
+        if len(handles):
+            pack_rows(send0, sbuf0, x, y, vxe, vye, rhoe)
+            pack_rows(send1, sbuf1, x, y, vxe, vye, rhoe)
+            call_startall(startall, len(handles), handles.ctypes.data)
+        bounds[0] = max_displacement2(x, y, xb, yb, n_local)
+        bounds[1] = max_displacement2(x, y, cx, cy, n_local) if has_checked else np.inf
+        bounds[2] = extent
+        if len(handles):
+            call_allreduce(allreduce, bounds.ctypes.data, reduced.ctypes.data, len(bounds),
+                           dtype_h, op_h, comm_h)
+            call_waitall(waitall, len(handles), handles.ctypes.data, statuses.ctypes.data)
+            unpack_rows(start0, rbuf0, x, y, vxe, vye, rhoe)
+            unpack_rows(start1, rbuf1, x, y, vxe, vye, rhoe)
+        else:
+            reduced[:] = bounds
+        if not _list_clear(reduced[0], reduced[1], reduced[2], skin, max_motion):
+            return s, True
+        update_eos(rhoe, p, pob2, cs, n_total, rho0, c0, b)
+        compute_rates(x, y, vxe, vye, rhoe, pob2, cs, m, pair_start, pair_j, n_total,
+                      kernel_code, h, support, alpha, eps, ax, ay, drho, grad_scale, delta_hc,
+                      None, True, True, None, class_constants, skip_skin)
+        final_kick(vx, vy, rho, ax, ay, drho, kind, n_local, dt, dynamic_wall, wall_rho_min)
+        moved = min(math.sqrt(reduced[0]), max_motion)
+        row = probe_out[s]
+        row[:] = 0.0
+        liquid_shepard_sums(probe_x, probe_y, x, y, m, rho, kind, image_of, cell_start,
+                            cell_index, gx0, gy0, gsize, ncx, ncy, kernel_code, h, support,
+                            rho0, b, row[0], row[1], None, moved, probe_rows, probe_spacing)
+    return k, False
