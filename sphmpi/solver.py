@@ -62,7 +62,10 @@ from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, max
                                         remember_full_test, sort_owned_by_cell)
 from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
                                    update_eos)
+from sphmpi.numerics.stepper import GHOSTS, INTEGRATE, NEIGHBOUR, PROBE, RATES, WAITS
+from sphmpi.numerics.stepper import predictor_steps
 from sphmpi.numerics.wall import AdamiWall
+from sphmpi.parallel.native_mpi import entry_address, handle, request_handles, status_buffer
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, TIME_BALANCE_STEPS, SlabDomain,
                                    distributed_cuts, particle_work, recut_pays)
 from sphmpi.physics.eos import tait_b
@@ -252,6 +255,15 @@ class Simulation:
         self._fault = tuple(int(v) for v in fault.split(":")) if fault else (-1, -1)
         #: set (e.g. by a SIGTERM handler) to stop at the next output step with a checkpoint
         self.stop_requested = False
+        #: run the steps between list rebuilds and output steps in one jitted call
+        #: (numerics.stepper) where it covers the configuration (work in progress)
+        self.jit_loop = (cfg.time.integrator == "predictor" and cfg.time.dt != "cfl"
+                         and self.wall is None and cfg.scene.boundary != "pressure"
+                         and not cfg.mirror_planes and not self.geo.refined)
+        self._jit_reduced = np.empty(9)
+        self._jit_mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall",
+                                                             "MPI_Allreduce", "MPI_Wtime")],
+                                 dtype=np.int64)
         #: seconds [s] from the process start to the end of this run's first step
         self.first_step_done_after = math.nan
         if checkpoint is None:
@@ -487,7 +499,8 @@ class Simulation:
         self.domain.exchange_ghosts(self.ps)
         self.phase_seconds["ghosts"] += wallclock.perf_counter() - t0
 
-    def _maybe_rebuild(self, lookahead_dt: float | None = None) -> bool:
+    def _maybe_rebuild(self, lookahead_dt: float | None = None,
+                       reduced: np.ndarray | None = None) -> bool:
         """Refresh the ghosts, then rebuild if the list may miss a pair (on any rank).
 
         The ghosts' rows travel while the owned particles' motion bounds are taken
@@ -504,28 +517,35 @@ class Simulation:
         step fewer wherever no rebuild is due."""
         ps, nlist, dom, clock = self.ps, self.nlist, self.domain, wallclock.perf_counter
         skin, nl, ph = self.geo.skin, self.ps.n_local, self.phase_seconds
-        t0 = clock()
-        dom.start_ghost_refresh(ps)
-        t1 = clock()
         bounds = self._step_bounds  # (d2, moved2, extent) now, then at the step's end
-        bounds[0], bounds[1] = motion_bounds(ps, nlist, nl)
-        bounds[2] = bounds[5] = nlist.checked_extent
-        bounds[3] = bounds[4] = math.inf
-        if lookahead_dt is not None:
-            owned_end = self._end_of_step_positions(lookahead_dt, nl)
-            bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
-        window_ends = (dom.balance == "time" and dom.size > 1 and
-                       self.state.step - self._balance_window_step >= TIME_BALANCE_STEPS)
-        predicted = 0.0
-        if window_ends:
-            # the window's work, were the estimate of this rank's speed right: what
-            # the ranks compare (one slow window moves the estimate only half way)
-            work = self._accrue_window_work(float(self._particle_work(nlist.pair_start).sum()))
-            predicted = dom.fold_balance_window(work)
-            predicted = predicted if math.isfinite(predicted) else 0.0
-            self._start_balance_window()
-        bounds[6], bounds[7], bounds[8] = predicted, -predicted, self._recut_seconds
-        dom.reduce_in_place(bounds, MPI.MAX)
+        t0 = t1 = clock()
+        window_ends = False
+        if reduced is not None:
+            # the jitted loop began this step and stopped after this reduction, its
+            # ghost refresh done (finishing it again below unpacks the same rows)
+            bounds[:] = reduced
+        else:
+            dom.start_ghost_refresh(ps)
+            t1 = clock()
+            bounds[0], bounds[1] = motion_bounds(ps, nlist, nl)
+            bounds[2] = bounds[5] = nlist.checked_extent
+            bounds[3] = bounds[4] = math.inf
+            if lookahead_dt is not None:
+                owned_end = self._end_of_step_positions(lookahead_dt, nl)
+                bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
+            window_ends = (dom.balance == "time" and dom.size > 1 and
+                           self.state.step - self._balance_window_step >= TIME_BALANCE_STEPS)
+            predicted = 0.0
+            if window_ends:
+                # the window's work, were the estimate of this rank's speed right: what
+                # the ranks compare (one slow window moves the estimate only half way)
+                work = self._accrue_window_work(
+                    float(self._particle_work(nlist.pair_start).sum()))
+                predicted = dom.fold_balance_window(work)
+                predicted = predicted if math.isfinite(predicted) else 0.0
+                self._start_balance_window()
+            bounds[6], bounds[7], bounds[8] = predicted, -predicted, self._recut_seconds
+            dom.reduce_in_place(bounds, MPI.MAX)
         stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin, nlist.max_motion)
         if window_ends:
             pays, self._excess_paid = recut_pays(bounds[6], -bounds[7],
@@ -626,8 +646,11 @@ class Simulation:
             else:
                 reflect_at_plane(ps.y, ps.vy, ps.vye, ps.n_local)
 
-    def advance(self) -> None:
-        """One time step of size state.dt (numerics.integrator: time.integrator)."""
+    def advance(self, reduced: np.ndarray | None = None) -> None:
+        """One time step of size state.dt (numerics.integrator: time.integrator).
+
+        ``reduced``: the jitted loop (numerics.stepper) began this predictor step and
+        stopped at its list check, with these reduced bounds; continue from there."""
         ps, st, ph, clock = self.ps, self.state, self.phase_seconds, wallclock.perf_counter
         dt = st.dt
         sph = self.cfg.sph
@@ -651,16 +674,17 @@ class Simulation:
                                wall_rho_min)
             ph["rates"] += t1 - t0
             t0 = t1
-        else:
+        elif reduced is None:
             kick_drift(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind,
                        ps.vxe, ps.vye, ps.rhoe, ps.n_local, dt, dynamic_wall, wall_rho_min)
-        self._reflect()
+        if reduced is None:
+            self._reflect()
         ph["integrate"] += clock() - t0
         if list_holds_at_end:
             self._refresh_ghosts()
             self._moved2 = self._step_bounds[3]  # judged at these positions already
         else:
-            self._maybe_rebuild()
+            self._maybe_rebuild(reduced=reduced)
         t0 = clock()
         self._evaluate_rates()
         t1 = clock()
@@ -749,6 +773,79 @@ class Simulation:
         """How far [m] a particle may have moved from its place in the list's grid: the
         largest displacement since the build (at most the list's max_motion)."""
         return min(math.sqrt(self._moved2), self.nlist.max_motion)
+
+    def _segment_length(self, every_steps: int) -> int:
+        """Steps the jitted loop may take from here: up to the next output, snapshot or
+        checkpoint step, the end time or an injected fault, and short of the step that
+        ends a balance window (which _maybe_rebuild takes in Python); the same on
+        every rank (reduced or configured values only)."""
+        st, out, dom = self.state, self.cfg.output, self.domain
+        k = min(out.every - st.step % out.every,
+                len(self._probe_buffer) - len(self._probe_times))
+        if out.snapshot_every:
+            k = min(k, out.snapshot_every - st.step % out.snapshot_every)
+        if every_steps:
+            k = min(k, every_steps - st.step % every_steps)
+        if dom.balance == "time" and dom.size > 1:
+            k = min(k, self._balance_window_step + TIME_BALANCE_STEPS - st.step)
+        if self._fault[1] > st.step:
+            k = min(k, self._fault[1] - st.step)
+        t, end, n = st.time, self.end_time(), 0
+        while n < k and t < end:  # the loop's own test, step by step
+            t += st.dt
+            n += 1
+        return n
+
+    def _jitted_segment(self, k: int) -> None:
+        """Up to ``k`` steps through numerics.stepper.predictor_steps (and its wall
+        probe samples); a step it stops at the list check is finished in Python."""
+        ps, dom, geo, sph, nl, g, st = (self.ps, self.domain, self.geo, self.cfg.sph,
+                                        self.nlist, self.grids, self.state)
+        handles = request_handles(dom._step_requests)
+        if dom.size > 1:
+            (send0, send1), (sbuf0, sbuf1) = dom._send_idx, dom._send_buf
+            (rbuf0, rbuf1), (sl0, sl1) = dom._recv_buf, dom._recv_slices
+            start0, start1 = sl0.start, sl1.start
+        else:
+            send0 = send1 = np.empty(0, np.int64)
+            sbuf0 = sbuf1 = rbuf0 = rbuf1 = np.empty((0, 5))
+            start0 = start1 = 0
+        bounds = self._step_bounds
+        bounds[2] = bounds[5] = nl.checked_extent
+        bounds[3] = bounds[4] = math.inf
+        bounds[6], bounds[7], bounds[8] = 0.0, -0.0, self._recut_seconds
+        checked = nl.checked_xy
+        cx, cy = (ps.x, ps.y) if checked is None else checked
+        first = len(self._probe_times)
+        phases = np.zeros(6)
+        grid = nl.grid
+        done, stopped = predictor_steps(
+            k, float(st.dt), self._jit_mpi, handles, status_buffer(len(handles)),
+            handle(MPI.DOUBLE), handle(MPI.MAX), handle(dom.comm), send0, sbuf0, send1,
+            sbuf1, rbuf0, start0, rbuf1, start1, ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax,
+            ps.ay, ps.drho, ps.kind, ps.vxe, ps.vye, ps.rhoe, ps.p, ps.pob2, ps.cs, ps.m,
+            ps.xb, ps.yb, cx, cy, checked is not None, nl.checked_extent, geo.skin,
+            nl.max_motion, ps.n_local, ps.n_total, nl.pair_start, nl.pair_j, geo.kernel_code,
+            geo.h, geo.support, sph.alpha, sph.viscosity_eps, geo.grad_scale, self._delta_hc,
+            self._class_constants, self._skin_tuners[(True, True)].skip, sph.rho0, sph.c0,
+            self.b, sph.wall == "dynamic", -math.inf if sph.wall_tension else sph.rho0,
+            bounds, self._jit_reduced, g.probe_x, g.probe_y, dom.image_of, grid.cell_start,
+            grid.cell_index, grid.x0, grid.y0, grid.size, grid.ncx, grid.ncy, g.probe_rows,
+            g.probe_spacing, self._probe_buffer[first:first + k], phases)
+        for _ in range(done):  # as the Python steps add them
+            st.step += 1
+            st.time += st.dt
+            self._probe_times.append(st.time)
+        if done:
+            self._moved2 = float(self._jit_reduced[0])
+        ph = self.phase_seconds
+        for name, i in (("integrate", INTEGRATE), ("ghosts", GHOSTS),
+                        ("neighbour", NEIGHBOUR), ("rates", RATES), ("probe", PROBE)):
+            ph[name] += float(phases[i])
+        dom.wait_seconds += float(phases[WAITS])
+        if stopped:
+            self.advance(reduced=self._jit_reduced)
+            self.track_peak()
 
     def track_peak(self) -> None:
         """Sample the wall probe; called every step, since the pressure pulses of the
@@ -885,8 +982,13 @@ class Simulation:
                     self._flush_probe()  # samples not yet summed may move the end time
                     if st.time >= self.end_time():
                         break
-                self.advance()
-                self.track_peak()
+                k = (self._segment_length(every_steps)
+                     if self.jit_loop and st.step > steps_at_start else 0)
+                if k:
+                    self._jitted_segment(k)
+                else:
+                    self.advance()
+                    self.track_peak()
                 if st.step == steps_at_start + 1:
                     # start-up cost (imports, set-up, numba cache loads): issue 7's "< 2 s"
                     self.first_step_done_after = process_age()

@@ -27,8 +27,8 @@ def jitted_steps(sim, k: int) -> tuple[int, bool, np.ndarray]:
     from sphmpi.parallel.native_mpi import entry_address, handle, request_handles, status_buffer
 
     ps, dom, geo, sph, nl, g = sim.ps, sim.domain, sim.geo, sim.cfg.sph, sim.nlist, sim.grids
-    mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall", "MPI_Allreduce")],
-                   dtype=np.int64)
+    mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall", "MPI_Allreduce",
+                                               "MPI_Wtime")], dtype=np.int64)
     handles = request_handles(dom._step_requests)
     statuses = status_buffer(len(handles))
     if dom.size > 1:
@@ -59,7 +59,7 @@ def jitted_steps(sim, k: int) -> tuple[int, bool, np.ndarray]:
         geo.grad_scale, sim._delta_hc, sim._class_constants, True, sph.rho0, sph.c0, sim.b,
         sph.wall == "dynamic", -math.inf if sph.wall_tension else sph.rho0, bounds, reduced,
         g.probe_x, g.probe_y, dom.image_of, grid.cell_start, grid.cell_index, grid.x0,
-        grid.y0, grid.size, grid.ncx, grid.ncy, g.probe_rows, g.probe_spacing, probe)
+        grid.y0, grid.size, grid.ncx, grid.ncy, g.probe_rows, g.probe_spacing, probe, np.zeros(6))
     return done, stopped, probe
 
 
@@ -88,6 +88,40 @@ def compare(tmp: str) -> dict:
     return out
 
 
+def whole_runs(tmp: str, balance: str = "work") -> dict:
+    """The same run through ``Simulation.run`` with and without the jitted loop: its
+    series, rebuilds and final state, and whether they are the same bits."""
+    from mpi4py import MPI
+
+    from sphmpi.solver import Simulation
+
+    comm = MPI.COMM_WORLD
+    # a thin skin, so that the list checks fail and the lists are rebuilt in the run:
+    # the jitted loop stops at those checks and the Python step finishes them
+    sets = [*SETS[:-1], f"parallel.balance={balance}", "output.every=50",
+            "time.t_end=6e-8", "sph.skin=0.02", f"output.dir={tmp}"]
+    runs = {}
+    for jit in (False, True):
+        sim = Simulation(load_config(overrides=sets, preset="paper"), comm)
+        assert sim.jit_loop
+        sim.jit_loop = jit
+        summary = sim.run()
+        runs[jit] = (sim.series_arrays(), sim.state.n_rebuilds, summary["n_steps"],
+                     {f: getattr(sim.ps, f)[:sim.ps.n_local].copy() for f in ("pid", *FIELDS)})
+        sim.domain.close()
+    (sa, ra, na, pa), (sb, rb, nb, pb) = runs[False], runs[True]
+    same_series = all(np.array_equal(sa[k], sb[k], equal_nan=True) for k in sa)
+    same_state = all(np.array_equal(pa[f], pb[f]) for f in pa)
+    return {"same_series": comm.allgather(same_series), "same_state": comm.allgather(same_state),
+            "rebuilds": [ra, rb], "steps": [na, nb]}
+
+
+def test_whole_run_one_rank(tmp_path):
+    r = whole_runs(str(tmp_path))
+    assert r["steps"][0] == r["steps"][1] >= 500 and r["rebuilds"][0] == r["rebuilds"][1] >= 2, r
+    assert all(r["same_series"]) and all(r["same_state"]), r
+
+
 def test_one_rank(tmp_path):
     r = compare(str(tmp_path))
     assert r["done"] == [STEPS] and r["stopped"] == [False], r
@@ -101,9 +135,16 @@ def test_two_ranks(tmp_path):
     assert all(all(s.values()) for s in r["same"]), r
 
 
+@pytest.mark.mpi
+def test_whole_run_two_ranks(tmp_path):
+    r = run_script_on_two_ranks(__file__, tmp_path, "whole")
+    assert r["steps"][0] == r["steps"][1] >= 500 and r["rebuilds"][0] == r["rebuilds"][1] >= 2, r
+    assert all(r["same_series"]) and all(r["same_state"]), r
+
+
 if __name__ == "__main__":
     from mpi4py import MPI
 
-    result = compare(sys.argv[1])
+    result = whole_runs(sys.argv[1]) if sys.argv[2:] == ["whole"] else compare(sys.argv[1])
     if MPI.COMM_WORLD.rank == 0:
         print(json.dumps(result))

@@ -29,7 +29,10 @@ from sphmpi.diagnostics.probes import liquid_shepard_sums
 from sphmpi.numerics.integrator import final_kick, kick_drift
 from sphmpi.numerics.neighbours import max_displacement2
 from sphmpi.numerics.rates import compute_rates, update_eos
-from sphmpi.parallel.native_mpi import call_allreduce, call_startall, call_waitall
+from sphmpi.parallel.native_mpi import call_allreduce, call_startall, call_waitall, call_wtime
+
+#: phase_times entries (the solver's PHASES of the same names)
+INTEGRATE, GHOSTS, NEIGHBOUR, RATES, PROBE, WAITS = range(6)
 from sphmpi.parallel.slabs import pack_rows, unpack_rows
 
 
@@ -45,6 +48,14 @@ def _list_clear(d2: float, moved2: float, extent: float, skin: float, max_motion
 
 
 @njit(cache=True)
+def _lap(wtime, t0, phase_times, phase):
+    """Add the seconds since t0 [s] to phase_times[phase]; return the time now."""
+    t = call_wtime(wtime)
+    phase_times[phase] += t - t0
+    return t
+
+
+@njit(cache=True)
 def predictor_steps(k, dt, mpi, handles, statuses, dtype_h, op_h, comm_h,
                     send0, sbuf0, send1, sbuf1, rbuf0, start0, rbuf1, start1,
                     x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, p, pob2, cs, m,
@@ -53,44 +64,61 @@ def predictor_steps(k, dt, mpi, handles, statuses, dtype_h, op_h, comm_h,
                     grad_scale, delta_hc, class_constants, skip_skin, rho0, c0, b,
                     dynamic_wall, wall_rho_min, bounds, reduced,
                     probe_x, probe_y, image_of, cell_start, cell_index, gx0, gy0, gsize, ncx,
-                    ncy, probe_rows, probe_spacing, probe_out):
+                    ncy, probe_rows, probe_spacing, probe_out, phase_times):
     """Up to ``k`` predictor steps of size ``dt`` [s]; ``mpi`` the addresses of
-    (MPI_Startall, MPI_Waitall, MPI_Allreduce), ``handles`` the persistent ghost
+    (MPI_Startall, MPI_Waitall, MPI_Allreduce, MPI_Wtime), ``handles`` the persistent ghost
     requests (native_mpi.request_handles; empty on one rank, where nothing is sent).
     ``bounds`` (9,) and ``reduced`` (9,) as the solver's list-check buffer; probe sums
-    of step s go to probe_out[s] (2, n_points). Returns (steps completed, stopped):
+    of step s go to probe_out[s] (2, n_points); the seconds [s] of each phase are added
+    to phase_times (6,) (INTEGRATE ... PROBE, and WAITS: those in MPI_Allreduce and
+    MPI_Waitall, part of NEIGHBOUR and GHOSTS). Returns (steps completed, stopped):
     stopped means the last step was begun and stopped after its ghost refresh, the
     list not cleared (the reduced bounds in ``reduced``)."""
-    startall, waitall, allreduce = mpi[0], mpi[1], mpi[2]
+    startall, waitall, allreduce, wtime = mpi[0], mpi[1], mpi[2], mpi[3]
+    t = call_wtime(wtime)
     for s in range(k):
         kick_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n_local, dt,
                    dynamic_wall, wall_rho_min)
+        t = _lap(wtime, t, phase_times, INTEGRATE)
         if len(handles):
             pack_rows(send0, sbuf0, x, y, vxe, vye, rhoe)
             pack_rows(send1, sbuf1, x, y, vxe, vye, rhoe)
             call_startall(startall, len(handles), handles.ctypes.data)
+        t = _lap(wtime, t, phase_times, GHOSTS)
         bounds[0] = max_displacement2(x, y, xb, yb, n_local)
         bounds[1] = max_displacement2(x, y, cx, cy, n_local) if has_checked else np.inf
         bounds[2] = extent
         if len(handles):
+            t = _lap(wtime, t, phase_times, NEIGHBOUR)
             call_allreduce(allreduce, bounds.ctypes.data, reduced.ctypes.data, len(bounds),
                            dtype_h, op_h, comm_h)
+            t0 = t
+            t = _lap(wtime, t, phase_times, NEIGHBOUR)
+            phase_times[WAITS] += t - t0
             call_waitall(waitall, len(handles), handles.ctypes.data, statuses.ctypes.data)
+            t0 = t
+            t = _lap(wtime, t, phase_times, GHOSTS)
+            phase_times[WAITS] += t - t0
             unpack_rows(start0, rbuf0, x, y, vxe, vye, rhoe)
             unpack_rows(start1, rbuf1, x, y, vxe, vye, rhoe)
+            t = _lap(wtime, t, phase_times, GHOSTS)
         else:
             reduced[:] = bounds
+            t = _lap(wtime, t, phase_times, NEIGHBOUR)
         if not _list_clear(reduced[0], reduced[1], reduced[2], skin, max_motion):
             return s, True
         update_eos(rhoe, p, pob2, cs, n_total, rho0, c0, b)
         compute_rates(x, y, vxe, vye, rhoe, pob2, cs, m, pair_start, pair_j, n_total,
                       kernel_code, h, support, alpha, eps, ax, ay, drho, grad_scale, delta_hc,
                       None, True, True, None, class_constants, skip_skin)
+        t = _lap(wtime, t, phase_times, RATES)
         final_kick(vx, vy, rho, ax, ay, drho, kind, n_local, dt, dynamic_wall, wall_rho_min)
+        t = _lap(wtime, t, phase_times, INTEGRATE)
         moved = min(math.sqrt(reduced[0]), max_motion)
         row = probe_out[s]
         row[:] = 0.0
         liquid_shepard_sums(probe_x, probe_y, x, y, m, rho, kind, image_of, cell_start,
                             cell_index, gx0, gy0, gsize, ncx, ncy, kernel_code, h, support,
                             rho0, b, row[0], row[1], None, moved, probe_rows, probe_spacing)
+        t = _lap(wtime, t, phase_times, PROBE)
     return k, False
