@@ -683,6 +683,8 @@ class Simulation:
         if list_holds_at_end:
             self._refresh_ghosts()
             self._moved2 = self._step_bounds[3]  # judged at these positions already
+        elif reduced is None:
+            self._maybe_rebuild()
         else:
             self._maybe_rebuild(reduced=reduced)
         t0 = clock()
