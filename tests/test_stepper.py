@@ -1,5 +1,6 @@
-"""The jitted predictor loop (numerics.stepper, work in progress) gives the Python
-step's state bit for bit, on one rank and on two (under ``mpiexec -n 2``)."""
+"""The jitted predictor loop (numerics.stepper) gives the Python step's state bit for
+bit, on one rank and on two (under ``mpiexec -n 2``): 60 steps called directly, and
+whole runs through ``Simulation.run`` with and without it."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Steps of the predictor integrator between list rebuilds in one jitted loop (work in
-progress, not yet used by the solver).
+"""Steps of the predictor integrator between list rebuilds in one jitted loop, as LAMMPS
+runs its steps between reneighbourings.
 
 The Python step (``Simulation.advance`` then ``track_peak``) calls ~10 jitted kernels
 and ~3 MPI functions a step; on two ranks at R0/dL 40 the interpreter, numba's
@@ -7,7 +7,10 @@ dispatch and mpi4py cost ~85 us of a ~900 us step, on every rank, so they do not
 (benchmarks/NOTES.md 29). Here the same kernels run in one ``@njit`` loop, MPI through
 ``parallel.native_mpi``; the loop returns to Python when the list check cannot clear
 the list (a rebuild or the full relative-motion test is due), after the ghosts have
-been refreshed, so that Python continues that step.
+been refreshed, so that Python continues that step (``Simulation.advance(reduced=)``).
+``Simulation.run`` uses it for the configurations below (``Simulation.jit_loop``);
+the order of the calls is the Python step's, and tests/test_stepper.py holds the two
+to the same bits (60 steps, and whole runs with rebuilds, on one rank and two).
 
 Per step, as the Python path with ``time.integrator = "predictor"``, a fixed dt, no
 Adami wall, no far-field ring, no symmetry plane:

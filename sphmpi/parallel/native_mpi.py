@@ -1,4 +1,4 @@
-"""MPI's C functions called from jitted code (work in progress: the jitted step loop).
+"""MPI's C functions called from jitted code (the jitted step loop, numerics.stepper).
 
 Numba can call a C function at an address it is given as an integer: the intrinsics
 below emit that call. The address is an argument, not a constant compiled in, so a
