@@ -5,7 +5,6 @@ whole runs through ``Simulation.run`` with and without it."""
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 import numpy as np
@@ -20,57 +19,14 @@ STEPS = 60
 FIELDS = ("x", "y", "vx", "vy", "rho", "ax", "ay", "drho", "vxe", "vye", "rhoe")
 
 
-def jitted_steps(sim, k: int) -> tuple[int, bool, np.ndarray]:
-    """``k`` steps of ``sim`` through stepper.predictor_steps; (steps, stopped, probe)."""
-    from mpi4py import MPI
-
-    from sphmpi.numerics.stepper import predictor_steps
-    from sphmpi.parallel.native_mpi import entry_address, handle, request_handles, status_buffer
-
-    ps, dom, geo, sph, nl, g = sim.ps, sim.domain, sim.geo, sim.cfg.sph, sim.nlist, sim.grids
-    mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall", "MPI_Allreduce",
-                                               "MPI_Wtime")], dtype=np.int64)
-    handles = request_handles(dom._step_requests)
-    statuses = status_buffer(len(handles))
-    if dom.size > 1:
-        send0, send1 = dom._send_idx
-        sbuf0, sbuf1 = dom._send_buf
-        rbuf0, rbuf1 = dom._recv_buf
-        start0, start1 = dom._recv_slices[0].start, dom._recv_slices[1].start
-    else:
-        send0 = send1 = np.empty(0, np.int64)
-        sbuf0 = sbuf1 = rbuf0 = rbuf1 = np.empty((0, 5))
-        start0 = start1 = 0
-    bounds = sim._step_bounds
-    bounds[2] = bounds[5] = nl.checked_extent
-    bounds[3] = bounds[4] = math.inf
-    bounds[6], bounds[7], bounds[8] = 0.0, -0.0, sim._recut_seconds
-    reduced = np.empty_like(bounds)
-    checked = nl.checked_xy
-    cx, cy = (ps.x, ps.y) if checked is None else checked
-    probe = np.zeros((k, 2, len(g.probe_x)))
-    grid = nl.grid
-    done, stopped = predictor_steps(
-        k, float(sim.state.dt), mpi, handles, statuses, handle(MPI.DOUBLE), handle(MPI.MAX),
-        handle(dom.comm), send0, sbuf0, send1, sbuf1, rbuf0, start0, rbuf1, start1,
-        ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax, ps.ay, ps.drho, ps.kind, ps.vxe, ps.vye,
-        ps.rhoe, ps.p, ps.pob2, ps.cs, ps.m, ps.xb, ps.yb, cx, cy, checked is not None,
-        nl.checked_extent, geo.skin, nl.max_motion, ps.n_local, ps.n_total, nl.pair_start,
-        nl.pair_j, geo.kernel_code, geo.h, geo.support, sph.alpha, sph.viscosity_eps,
-        geo.grad_scale, sim._delta_hc, sim._class_constants, True, sph.rho0, sph.c0, sim.b,
-        sph.wall == "dynamic", -math.inf if sph.wall_tension else sph.rho0, bounds, reduced,
-        g.probe_x, g.probe_y, dom.image_of, grid.cell_start, grid.cell_index, grid.x0,
-        grid.y0, grid.size, grid.ncx, grid.ncy, g.probe_rows, g.probe_spacing, probe, np.zeros(6))
-    return done, stopped, probe
-
-
 def compare(tmp: str) -> dict:
     from mpi4py import MPI
 
     from sphmpi.solver import Simulation
 
     comm = MPI.COMM_WORLD
-    cfg = load_config(overrides=[*SETS, f"output.dir={tmp}"], preset="paper")
+    cfg = load_config(overrides=[*SETS, "output.every=100", f"output.dir={tmp}"],
+                      preset="paper")
     a, b = Simulation(cfg, comm), Simulation(cfg, comm)
     probe_a = []
     for _ in range(STEPS):
@@ -78,7 +34,14 @@ def compare(tmp: str) -> dict:
         row = np.zeros((2, len(a.grids.probe_x)))
         a._probe_share(row[0], row[1])
         probe_a.append(row)
-    done, stopped, probe_b = jitted_steps(b, STEPS)
+    assert b.jit_loop and len(b._probe_buffer) >= STEPS
+    continued = []  # steps the loop stopped at its list check, finished in Python
+    python_step = b.advance
+    b.advance = lambda reduced=None: (continued.append(reduced is not None),
+                                      python_step(reduced))
+    b._jitted_segment(STEPS)  # the solver's own call of stepper.predictor_steps
+    done, stopped = b.state.step, any(continued)
+    probe_b = b._probe_buffer[:done]
     same = {f: bool(np.array_equal(getattr(a.ps, f)[:a.ps.n_total],
                                    getattr(b.ps, f)[:b.ps.n_total])) for f in FIELDS}
     same["probe"] = bool(np.array_equal(np.array(probe_a)[:done], probe_b[:done]))
