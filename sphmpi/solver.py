@@ -256,7 +256,7 @@ class Simulation:
         #: set (e.g. by a SIGTERM handler) to stop at the next output step with a checkpoint
         self.stop_requested = False
         #: run the steps between list rebuilds and output steps in one jitted call
-        #: (numerics.stepper) where it covers the configuration (work in progress)
+        #: (numerics.stepper) where it covers the configuration (the paper's method)
         self.jit_loop = (cfg.time.integrator == "predictor" and cfg.time.dt != "cfl"
                          and self.wall is None and cfg.scene.boundary != "pressure"
                          and not cfg.mirror_planes and not self.geo.refined)
