@@ -65,7 +65,7 @@ from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_cons
 from sphmpi.numerics.stepper import GHOSTS, INTEGRATE, NEIGHBOUR, PROBE, RATES, WAITS
 from sphmpi.numerics.stepper import predictor_steps
 from sphmpi.numerics.wall import AdamiWall
-from sphmpi.parallel.native_mpi import entry_address, handle, request_handles, status_buffer
+from sphmpi.parallel.native_mpi import entry_address, handle
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, TIME_BALANCE_STEPS, SlabDomain,
                                    distributed_cuts, particle_work, recut_pays)
 from sphmpi.physics.eos import tait_b
@@ -264,6 +264,12 @@ class Simulation:
         self._jit_mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall",
                                                              "MPI_Allreduce", "MPI_Wtime")],
                                  dtype=np.int64)
+        #: whether the wall's density follows the continuity equation, and its floor
+        #: [kg/m^3]: none with sph.wall_tension (the default)
+        self._wall_density = (cfg.sph.wall == "dynamic",
+                              -math.inf if cfg.sph.wall_tension else cfg.sph.rho0)
+        #: the list check's reduction: doubles, MAX, over the domain's communicator
+        self._jit_handles = (handle(MPI.DOUBLE), handle(MPI.MAX), handle(self.domain.comm))
         #: seconds [s] from the process start to the end of this run's first step
         self.first_step_done_after = math.nan
         if checkpoint is None:
@@ -653,10 +659,7 @@ class Simulation:
         stopped at its list check, with these reduced bounds; continue from there."""
         ps, st, ph, clock = self.ps, self.state, self.phase_seconds, wallclock.perf_counter
         dt = st.dt
-        sph = self.cfg.sph
-        dynamic_wall = sph.wall == "dynamic"
-        # the dynamic wall's density floor [kg/m^3]: none with sph.wall_tension (default)
-        wall_rho_min = -math.inf if sph.wall_tension else sph.rho0
+        dynamic_wall, wall_rho_min = self._wall_density
         symplectic = self.cfg.time.integrator == "symplectic"
         list_holds_at_end = False
         t0 = clock()
@@ -803,15 +806,6 @@ class Simulation:
         probe samples); a step it stops at the list check is finished in Python."""
         ps, dom, geo, sph, nl, g, st = (self.ps, self.domain, self.geo, self.cfg.sph,
                                         self.nlist, self.grids, self.state)
-        handles = request_handles(dom._step_requests)
-        if dom.size > 1:
-            (send0, send1), (sbuf0, sbuf1) = dom._send_idx, dom._send_buf
-            (rbuf0, rbuf1), (sl0, sl1) = dom._recv_buf, dom._recv_slices
-            start0, start1 = sl0.start, sl1.start
-        else:
-            send0 = send1 = np.empty(0, np.int64)
-            sbuf0 = sbuf1 = rbuf0 = rbuf1 = np.empty((0, 5))
-            start0 = start1 = 0
         bounds = self._step_bounds
         bounds[2] = bounds[5] = nl.checked_extent
         bounds[3] = bounds[4] = math.inf
@@ -821,16 +815,16 @@ class Simulation:
         first = len(self._probe_times)
         phases = np.zeros(6)
         grid = nl.grid
+        refresh = dom.native_refresh()  # requests and statuses, then the two faces
         done, stopped = predictor_steps(
-            k, float(st.dt), self._jit_mpi, handles, status_buffer(len(handles)),
-            handle(MPI.DOUBLE), handle(MPI.MAX), handle(dom.comm), send0, sbuf0, send1,
-            sbuf1, rbuf0, start0, rbuf1, start1, ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax,
+            k, float(st.dt), self._jit_mpi, *refresh[:2], *self._jit_handles, *refresh[2:],
+            ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax,
             ps.ay, ps.drho, ps.kind, ps.vxe, ps.vye, ps.rhoe, ps.p, ps.pob2, ps.cs, ps.m,
             ps.xb, ps.yb, cx, cy, checked is not None, nl.checked_extent, geo.skin,
             nl.max_motion, ps.n_local, ps.n_total, nl.pair_start, nl.pair_j, geo.kernel_code,
             geo.h, geo.support, sph.alpha, sph.viscosity_eps, geo.grad_scale, self._delta_hc,
             self._class_constants, self._skin_tuners[(True, True)].skip, sph.rho0, sph.c0,
-            self.b, sph.wall == "dynamic", -math.inf if sph.wall_tension else sph.rho0,
+            self.b, *self._wall_density,
             bounds, self._jit_reduced, g.probe_x, g.probe_y, dom.image_of, grid.cell_start,
             grid.cell_index, grid.x0, grid.y0, grid.size, grid.ncx, grid.ncy, g.probe_rows,
             g.probe_spacing, self._probe_buffer[first:first + k], phases)

@@ -2,9 +2,9 @@
 runs its steps between reneighbourings.
 
 The Python step (``Simulation.advance`` then ``track_peak``) calls ~10 jitted kernels
-and ~3 MPI functions a step; on two ranks at R0/dL 40 the interpreter, numba's
-dispatch and mpi4py cost ~85 us of a ~900 us step, on every rank, so they do not halve
-(benchmarks/NOTES.md 29). Here the same kernels run in one ``@njit`` loop, MPI through
+and ~3 MPI functions a step; the interpreter, numba's dispatch and mpi4py cost ~85 us a
+step (the paper scene at R0/dL 5, one rank), paid on every rank, so on two ranks they do
+not halve (a two-rank step at R0/dL 40 takes ~900 us; benchmarks/NOTES.md 29). Here the same kernels run in one ``@njit`` loop, MPI through
 ``parallel.native_mpi``; the loop returns to Python when the list check cannot clear
 the list (a rebuild or the full relative-motion test is due), after the ghosts have
 been refreshed, so that Python continues that step (``Simulation.advance(reduced=)``).
@@ -13,11 +13,11 @@ the order of the calls is the Python step's, and tests/test_stepper.py holds the
 to the same bits (60 steps, and whole runs with rebuilds, on one rank and two).
 
 Per step, as the Python path with ``time.integrator = "predictor"``, a fixed dt, no
-Adami wall, no far-field ring, no symmetry plane:
+Adami wall, no far-field ring, no symmetry plane, one resolution level:
 
     kick_drift; pack ghost rows, MPI_Startall; d2, moved2 = displacements since the
     build and the last full test; MPI_Allreduce (MAX) of the list check's bounds;
-    verdict (neighbours.quick_list_verdict); MPI_Waitall, unpack; update_eos;
+    verdict (neighbours.list_verdict_code); MPI_Waitall, unpack; update_eos;
     compute_rates (continuity and momentum); final_kick; the wall probe's sums.
 """
 
@@ -30,24 +30,13 @@ from numba import njit
 
 from sphmpi.diagnostics.probes import liquid_shepard_sums
 from sphmpi.numerics.integrator import final_kick, kick_drift
-from sphmpi.numerics.neighbours import max_displacement2
+from sphmpi.numerics.neighbours import LIST_HOLDS, list_verdict_code, max_displacement2
 from sphmpi.numerics.rates import compute_rates, update_eos
 from sphmpi.parallel.native_mpi import call_allreduce, call_startall, call_waitall, call_wtime
+from sphmpi.parallel.slabs import pack_rows, unpack_rows
 
 #: phase_times entries (the solver's PHASES of the same names)
 INTEGRATE, GHOSTS, NEIGHBOUR, RATES, PROBE, WAITS = range(6)
-from sphmpi.parallel.slabs import pack_rows, unpack_rows
-
-
-@njit(cache=True)
-def _list_clear(d2: float, moved2: float, extent: float, skin: float, max_motion: float
-                ) -> bool:
-    """quick_list_verdict(...) is False: the list holds for certain."""
-    if 4.0 * d2 <= skin * skin:
-        return True
-    if d2 > max_motion * max_motion:
-        return False
-    return extent + 2.0 * math.sqrt(2.0 * moved2) <= skin
 
 
 @njit(cache=True)
@@ -108,7 +97,8 @@ def predictor_steps(k, dt, mpi, handles, statuses, dtype_h, op_h, comm_h,
         else:
             reduced[:] = bounds
             t = _lap(wtime, t, phase_times, NEIGHBOUR)
-        if not _list_clear(reduced[0], reduced[1], reduced[2], skin, max_motion):
+        if list_verdict_code(reduced[0], reduced[1], reduced[2], skin,
+                             max_motion) != LIST_HOLDS:
             return s, True
         update_eos(rhoe, p, pob2, cs, n_total, rho0, c0, b)
         compute_rates(x, y, vxe, vye, rhoe, pob2, cs, m, pair_start, pair_j, n_total,

@@ -56,6 +56,7 @@ from mpi4py import MPI
 from numba import njit
 
 from sphmpi.config import ConfigError
+from sphmpi.parallel.native_mpi import request_handles, status_buffer
 from sphmpi.scene.particles import (GHOST_FLOATS, GHOST_STEP_FLOATS, INT_FIELDS,
                                     MIGRATE_FLOATS, ParticleSet)
 
@@ -365,6 +366,8 @@ class SlabDomain:
         #: at each rebuild, freed at the next and when the domain goes)
         self._step_requests: list[MPI.Prequest] = []
         self._free_at_exit = weakref.finalize(self, _free_requests, self._step_requests)
+        #: native_refresh's arguments for the current halo (None: to be made)
+        self._native_refresh: tuple | None = None
         self._recv_slices: list[slice] = []
         self.mirrors = mirrors
         self._mirror_lists: list[tuple[np.ndarray, int, bool]] = []
@@ -604,6 +607,7 @@ class SlabDomain:
         lists."""
         self._send_idx, self._send_buf, self._recv_buf, self._recv_slices = [], [], [], []
         _free_requests(self._step_requests)
+        self._native_refresh = None
         if self.size == 1:
             return (np.empty((0, len(GHOST_FLOATS))),
                     np.empty((0, len(INT_FIELDS)), dtype=np.int64))
@@ -718,6 +722,24 @@ class SlabDomain:
                 pack_rows(idx, sbuf, *arrays)
         MPI.Prequest.Startall(self._step_requests)
         self.comm_seconds += MPI.Wtime() - t0
+
+    def native_refresh(self) -> tuple:
+        """The per-step refresh's pieces for jitted code (numerics.stepper): (request
+        handles, room for their statuses, then for faces 0 and 1 as in ``_faces``: send
+        index, send buffer, and receive buffer with its first ghost row: send0, sbuf0,
+        send1, sbuf1, rbuf0, start0, rbuf1, start1). No requests and empty faces on one
+        rank. Made once per halo (build_halo)."""
+        if self._native_refresh is None:
+            if self._step_requests:
+                faces = (self._send_idx[0], self._send_buf[0], self._send_idx[1],
+                         self._send_buf[1], self._recv_buf[0], self._recv_slices[0].start,
+                         self._recv_buf[1], self._recv_slices[1].start)
+            else:
+                none, rows = np.empty(0, np.int64), np.empty((0, len(GHOST_STEP_FLOATS)))
+                faces = (none, rows, none, rows, rows, 0, rows, 0)
+            self._native_refresh = (request_handles(self._step_requests),
+                                    status_buffer(len(self._step_requests)), *faces)
+        return self._native_refresh
 
     def finish_ghost_refresh(self, ps: ParticleSet) -> None:
         """Wait for the neighbours' rows, write them into the ghosts, then refresh the
