@@ -26,8 +26,9 @@ Throughput: N steps from the initial lattice, both codes, on each rank count,
 alternating (sphmpi, LAMMPS, sphmpi, ...) so that the load of a shared machine
 hits both alike; medians of the repeats. The timed figure is each code's own
 loop time (LAMMPS "Loop time", sphmpi ``wall_seconds`` in summary.json; both start
-after a barrier once every rank has set up), so that start-up and input reading are
-out of both; whole-process seconds are listed too.
+after a barrier once every rank has set up, and both set-ups end with the step-0
+output), so that start-up and input reading are out of both; whole-process seconds
+are listed too.
 
 Time to solution (``--no-tts`` skips it): the whole gamma = 1.2, 5 MPa,
 R0/dL = 40 collapse on 2 ranks: sphmpi with its default method (Wendland C2,

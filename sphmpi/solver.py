@@ -958,16 +958,23 @@ class Simulation:
         """
         out = self.cfg.output
         st = self.state
-        # the ranks start the loop's clock together, as LAMMPS times its 'Loop time'
-        # from a barrier: a rank whose set-up ends later makes the others wait in the
-        # set-up, not in the loop (8-41 ms of rank 0's loop at R0/dL 40, NOTES 29)
-        self.domain.barrier()
-        t_start = self._loop_started = wallclock.perf_counter()
-        t_last = t_start
+        # The loop's clock times the steps, as LAMMPS's 'Loop time' does: its set-up
+        # (Verlet::setup) writes the step-0 output before the clock starts, and so do
+        # we; numba loads the cached jitted loop here (a call of no steps), not in its
+        # first stretch. Each costs ~30 ms whatever the ranks (R0/dL 40; NOTES 30).
         if not st.series["time"]:  # a fresh run (a resumed one has its records)
             self.record()
             if snapshot and out.snapshot_every:
                 snapshot(self)
+        if self.jit_loop:
+            self._jitted_segment(0)
+        self.phase_seconds.update(dict.fromkeys(PHASES, 0.0))  # the loop's phases only
+        # the ranks start the clock together, as LAMMPS times its loop from a barrier:
+        # a rank whose set-up ends later makes the others wait in the set-up, not in
+        # the loop (8-41 ms of rank 0's loop at R0/dL 40, NOTES 29)
+        self.domain.barrier()
+        t_start = self._loop_started = wallclock.perf_counter()
+        t_last = t_start
         self._start_balance_window()  # the set-up and the first record are not steps
         steps_at_start = st.step
         every_steps, every_seconds = checkpoint_interval(out.checkpoint_every)

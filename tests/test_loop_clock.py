@@ -1,7 +1,8 @@
 """The time-stepping loop's clock (summary ``wall_seconds``) starts when every rank
 has finished its set-up, as LAMMPS's 'Loop time' does: on two ranks, with rank 1's
 set-up made 0.6 s longer, rank 0's loop must not contain that wait (under ``mpiexec
--n 2`` in test_two_ranks).
+-n 2`` in test_two_ranks). The set-up includes, as LAMMPS's does, the step-0 record,
+and the loading of the jitted loop (test_setup_outside_the_clock).
 
 Run as a script (``python tests/test_loop_clock.py DIR``, under mpiexec) it prints
 every rank's loop seconds and steps as JSON, rank 0 only.
@@ -41,6 +42,41 @@ def run_late(out: str) -> dict:
     sim.domain.close()
     return {"wall_seconds": comm.allgather(s["wall_seconds"]),
             "run_seconds": comm.allgather(whole), "steps": s["n_steps"]}
+
+
+def test_setup_outside_the_clock(tmp_path):
+    """The step-0 record (made 0.6 s slower here) and the jitted loop's loading (a call
+    of no steps) come before the clock starts; the records after it are in the loop."""
+    from mpi4py import MPI
+
+    from sphmpi.solver import Simulation
+
+    sim = Simulation(load_config(overrides=[*SETS, f"output.dir={tmp_path}"],
+                                 preset="paper"), MPI.COMM_SELF)
+    assert sim.jit_loop
+    diagnostics, segment, calls = sim.diagnostics, sim._jitted_segment, []
+
+    def slow_first_record() -> dict:
+        if not sim.state.series["time"]:
+            time.sleep(LATE_SECONDS)
+        return diagnostics()
+
+    def logged_segment(k: int) -> None:
+        calls.append((k, getattr(sim, "_loop_started", None)))
+        segment(k)
+
+    sim.diagnostics, sim._jitted_segment = slow_first_record, logged_segment
+    t0 = time.perf_counter()
+    s = sim.run()
+    assert time.perf_counter() - t0 > LATE_SECONDS
+    assert s["wall_seconds"] < 0.5 * LATE_SECONDS, s["wall_seconds"]
+    assert s["n_steps"] == 20 and len(sim.state.series["time"]) == 3
+    timing = s["timing"]
+    assert 0 < timing["diagnostics"]["max"] < 0.5 * LATE_SECONDS, timing
+    assert timing["other"]["min"] >= 0.0, timing  # the phases lie inside the loop
+    # loaded before the clock started; then stretches of steps inside the loop
+    assert calls[0] == (0, None), calls
+    assert len(calls) > 1 and all(k > 0 and started is not None for k, started in calls[1:])
 
 
 @pytest.mark.mpi
