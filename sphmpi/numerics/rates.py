@@ -338,17 +338,11 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     (The arguments stay under 30: CPython passes a longer call as f(*args), which
     numba does not inline.)
     """
-    if split is not None:  # each part its own copy, ``rows`` a constant in it
-        if rows == OWNED_PAIRS:
-            _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
-                        kernel_code, h, support, alpha, eps, ax, ay, drho,
-                        grad_scale, delta_hc, free_slip_kind, True, True, level,
-                        class_constants, skip_skin, OWNED_PAIRS, split)
-        else:
-            _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
-                        kernel_code, h, support, alpha, eps, ax, ay, drho,
-                        grad_scale, delta_hc, free_slip_kind, True, True, level,
-                        class_constants, skip_skin, GHOST_PAIRS, split)
+    if split is not None:
+        _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
+                    kernel_code, h, support, alpha, eps, ax, ay, drho,
+                    grad_scale, delta_hc, free_slip_kind, True, True, level,
+                    class_constants, skip_skin, rows, split)
     elif continuity and momentum:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
