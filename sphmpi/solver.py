@@ -65,7 +65,7 @@ from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_cons
 from sphmpi.numerics.stepper import GHOSTS, INTEGRATE, NEIGHBOUR, PROBE, RATES, WAITS
 from sphmpi.numerics.stepper import predictor_steps
 from sphmpi.numerics.wall import AdamiWall
-from sphmpi.parallel.native_mpi import entry_address, handle, request_slot
+from sphmpi.parallel.native_mpi import entry_address, handle
 from sphmpi.parallel.slabs import (PARTICLE_WORK_IN_PAIRS, TIME_BALANCE_STEPS, SlabDomain,
                                    distributed_cuts, particle_work, recut_pays)
 from sphmpi.physics.eos import tait_b
@@ -262,18 +262,14 @@ class Simulation:
                          and not cfg.mirror_planes and not self.geo.refined)
         self._jit_reduced = np.empty(9)
         self._jit_mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall",
-                                                             "MPI_Iallreduce", "MPI_Wtime")],
+                                                             "MPI_Allreduce", "MPI_Wtime")],
                                  dtype=np.int64)
         #: whether the wall's density follows the continuity equation, and its floor
         #: [kg/m^3]: none with sph.wall_tension (the default)
         self._wall_density = (cfg.sph.wall == "dynamic",
                               -math.inf if cfg.sph.wall_tension else cfg.sph.rho0)
         #: the list check's reduction: doubles, MAX, over the domain's communicator
-        self._jit_handles = (handle(MPI.DOUBLE), handle(MPI.MAX), handle(self.domain.comm),
-                             request_slot())
-        #: the running sums of the rows with ghost pairs between the two parts of the
-        #: jitted loop's pair pass (rates.compute_rates), 3 per row
-        self._held_sums = np.empty(0)
+        self._jit_handles = (handle(MPI.DOUBLE), handle(MPI.MAX), handle(self.domain.comm))
         #: seconds [s] from the process start to the end of this run's first step
         self.first_step_done_after = math.nan
         if checkpoint is None:
@@ -805,11 +801,6 @@ class Simulation:
             n += 1
         return n
 
-    def _list_jittable(self) -> bool:
-        """Whether the jitted loop covers the configuration and the list (built sorted,
-        each row's owned j before its ghosts: NeighbourList.ghost_from)."""
-        return self.jit_loop and self.nlist.ghost_from is not None
-
     def _jitted_segment(self, k: int) -> None:
         """Up to ``k`` steps through numerics.stepper.predictor_steps (and its wall
         probe samples); a step it stops at the list check is finished in Python."""
@@ -825,15 +816,12 @@ class Simulation:
         phases = np.zeros(6)
         grid = nl.grid
         refresh = dom.native_refresh()  # requests and statuses, then the two faces
-        if len(self._held_sums) < 3 * len(nl.ghost_rows):
-            self._held_sums = np.empty(3 * len(nl.ghost_rows))
         done, stopped = predictor_steps(
             k, float(st.dt), self._jit_mpi, *refresh[:2], *self._jit_handles, *refresh[2:],
             ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax,
             ps.ay, ps.drho, ps.kind, ps.vxe, ps.vye, ps.rhoe, ps.p, ps.pob2, ps.cs, ps.m,
             ps.xb, ps.yb, cx, cy, checked is not None, nl.checked_extent, geo.skin,
-            nl.max_motion, ps.n_local, ps.n_total, nl.pair_start, nl.pair_j, nl.ghost_from,
-            nl.ghost_rows, self._held_sums, geo.kernel_code,
+            nl.max_motion, ps.n_local, ps.n_total, nl.pair_start, nl.pair_j, geo.kernel_code,
             geo.h, geo.support, sph.alpha, sph.viscosity_eps, geo.grad_scale, self._delta_hc,
             self._class_constants, self._skin_tuners[(True, True)].skip, sph.rho0, sph.c0,
             self.b, *self._wall_density,
@@ -978,7 +966,7 @@ class Simulation:
             self.record()
             if snapshot and out.snapshot_every:
                 snapshot(self)
-        if self._list_jittable():
+        if self.jit_loop:
             self._jitted_segment(0)
         self.phase_seconds.update(dict.fromkeys(PHASES, 0.0))  # the loop's phases only
         # the ranks start the clock together, as LAMMPS times its loop from a barrier:
@@ -998,7 +986,7 @@ class Simulation:
                     if st.time >= self.end_time():
                         break
                 k = (self._segment_length(every_steps)
-                     if self._list_jittable() and st.step > steps_at_start else 0)
+                     if self.jit_loop and st.step > steps_at_start else 0)
                 if k:
                     self._jitted_segment(k)
                 else:

@@ -20,8 +20,7 @@ from scipy.integrate import quad
 from conftest import make_particles
 from sphmpi.config import load_config
 from sphmpi.numerics.neighbours import build_neighbour_list
-from sphmpi.numerics.rates import (GHOST_PAIRS, OWNED_PAIRS, SkinPairTuner, compute_rates,
-                                   update_eos)
+from sphmpi.numerics.rates import SkinPairTuner, compute_rates, update_eos
 from sphmpi.physics.eos import (tait_b, tait_density, tait_pressure, tait_sound_speed)
 from sphmpi.physics.kernels import lattice_gradient_factor
 from sphmpi.physics.kernels import (KERNEL_CODES, SUPPORT_FACTOR, kernel_dwdr_over_r,
@@ -257,42 +256,6 @@ def test_continuity_alone_and_momentum_alone_match_the_full_rates() -> None:
     compute_rates(*args, ax, ay, drho, 1.0, 0.05 * 1.3e-5 * C0, None, False, True)
     assert np.array_equal(ax, full[0]) and np.array_equal(ay, full[1])
     assert np.all(drho == 0.0) and np.abs(full[2]).max() > 0 and np.abs(full[0]).max() > 0
-
-
-def test_owned_pairs_then_ghost_pairs_give_the_one_pass_rates() -> None:
-    """The jitted loop's pair pass in two parts (rows = OWNED_PAIRS while the ghosts
-    travel, then GHOST_PAIRS) gives the owned particles' rates of one pass bit for bit,
-    on a disordered set whose last fifth (x beyond a cut) are ghosts; the ghost part
-    finishes the held rows, without which they would lack their ghost terms."""
-    rng = np.random.default_rng(11)
-    dl, h = 1e-5, 1.3e-5
-    ii, jj = np.meshgrid(np.arange(-10, 11), np.arange(-10, 11))
-    x = ii.ravel() * dl + 0.1 * dl * rng.standard_normal(ii.size)
-    y = jj.ravel() * dl + 0.1 * dl * rng.standard_normal(ii.size)
-    order = np.argsort(x > 6.5 * dl, kind="stable")  # the ghosts last
-    ps = make_particles(x[order], y[order], vx=rng.standard_normal(ii.size)[order],
-                        vy=rng.standard_normal(ii.size)[order], rho=RHO0, dl=dl,
-                        n_local=int(np.count_nonzero(x <= 6.5 * dl)))
-    ps.rho[:] *= 1.0 + 1e-3 * rng.standard_normal(ps.n_total)
-    update_eos(ps.rho, ps.p, ps.pob2, ps.cs, ps.n_total, RHO0, C0, tait_b(RHO0, C0))
-    support = support_radius("lucy", h)
-    nl = build_neighbour_list(ps, support, 0.4 * dl, sort=True)
-    n, nt = ps.n_local, ps.n_total
-    assert nl.ghost_from is not None and 10 <= len(nl.ghost_rows) < n
-    args = (ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.pob2, ps.cs, ps.m, nl.pair_start, nl.pair_j,
-            nt, KERNEL_CODES["lucy"], h, support, 1.0, 0.01)
-    one = [np.zeros(nt) for _ in range(3)]
-    compute_rates(*args, *one, 1.0, 0.0)
-    two = [np.full(nt, 7.0) for _ in range(3)]
-    split = (nl.ghost_from, nl.ghost_rows, np.empty(3 * len(nl.ghost_rows)))
-    compute_rates(*args, *two, 1.0, 0.0, None, True, True, None, None, True, OWNED_PAIRS,
-                  split)
-    rows = nl.ghost_rows
-    assert not np.array_equal(two[0][rows], one[0][rows])  # the held rows wait
-    compute_rates(*args, *two, 1.0, 0.0, None, True, True, None, None, True, GHOST_PAIRS,
-                  split)
-    for a, b in zip(one, two):
-        assert np.array_equal(a[:n], b[:n]) and np.abs(a[:n]).max() > 0
 
 
 @pytest.mark.parametrize("name", KERNELS)

@@ -334,8 +334,7 @@ def pair_half_radii(ps: ParticleSet, support: float, skin: float,
 
 @njit(cache=True, error_model="numpy")
 def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, gindex, ncx, ncy,
-                      half_liquid, half_boundary, pair_start, pair_j, ghost_from,
-                      near=None) -> int:
+                      half_liquid, half_boundary, pair_start, pair_j, near=None) -> int:
     """Fill the half list when the owned particles are sorted by cell; returns its length.
 
     Owned i in cell c, with the stencil half-width w = 1 (2 in cells flagged by
@@ -348,8 +347,7 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
     reads empty margin cells of the row below as its left neighbours. pair_j must
     hold ``_candidate_bound`` entries (every candidate is written, and kept by
     advancing k by 1 if accepted: no branch). With two levels ``near`` must flag
-    the cells within two of a coarse particle. ``ghost_from[i]`` (n_total,) gets the
-    index in pair_j where row i's ghosts begin (its end for a row without any).
+    the cells within two of a coarse particle.
     """
     k = 0
     for i in range(n_local):
@@ -371,7 +369,6 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
                 pair_j[k] = j
                 k += np.int64(_keep(xi, yi, ri, j, x, y, half))
         # ghosts of the (2w+1)^2 cells
-        ghost_from[i] = k
         if n_total > n_local:
             cy = c // ncx
             for dy in range(-w, w + 1):
@@ -385,7 +382,6 @@ def _half_list_sorted(x, y, kind, n_total, n_local, cells, ostart, gstart, ginde
                     k += np.int64(_keep(xi, yi, ri, j, x, y, half))
     for i in range(n_local, n_total + 1):
         pair_start[i] = k
-    ghost_from[n_local:n_total] = k
     return k
 
 
@@ -466,10 +462,6 @@ class NeighbourList:
     #: see list_is_stale
     checked_xy: np.ndarray | None = None
     checked_extent: float = math.inf
-    #: where each row's ghost j begin in pair_j (n_total,), and the rows with any
-    #: (ascending): rates.compute_rates in two parts (the sorted build; None otherwise)
-    ghost_from: np.ndarray | None = None
-    ghost_rows: np.ndarray | None = None
 
     @property
     def n_pairs(self) -> int:
@@ -576,14 +568,11 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
             cells, n, nl, ncell)
         cap = _candidate_bound(cells, nl, ostart, gstart, grid.ncx, grid.ncy, grid.near)
         buf = np.empty(cap + 1, dtype=_pair_dtype(n))
-        ghost_from = np.empty(n, dtype=np.int64)
         count = _half_list_sorted(ps.x, ps.y, ps.kind, n, nl, cells, ostart, gstart, gindex,
                                   grid.ncx, grid.ncy, half_liquid, half_boundary, pair_start,
-                                  buf, ghost_from, grid.near)
+                                  buf, grid.near)
         pair_j = buf[:count]
-        ghost_rows = np.flatnonzero(ghost_from[:nl] < pair_start[1:nl + 1]).astype(np.int64)
     else:
-        ghost_from = ghost_rows = None  # the rows' owned and ghost j interleave
         grid.cell_start, grid.cell_index = counting_sort(cells, n, ncell)
         dummy = np.empty(0, dtype=_pair_dtype(n))
         count = _half_list(ps.x, ps.y, ps.kind, n, nl, cells, grid.cell_start,
@@ -602,8 +591,7 @@ def build_neighbour_list(ps: ParticleSet, support: float, skin: float,
         fine.cell[:n][ps.level[:n] != 0] = -1
         coarse = _motion_grid(ps, 2.0 * support + 2.0 * motion_allowed, 8)
     return NeighbourList(pair_start, pair_j, grid, radius_t[2] if refined else radius,
-                         fine, coarse, motion_allowed, ghost_from=ghost_from,
-                         ghost_rows=ghost_rows)
+                         fine, coarse, motion_allowed)
 
 
 def max_motion(support: float, skin: float, refined: bool) -> float:

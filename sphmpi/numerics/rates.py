@@ -134,13 +134,6 @@ class SkinPairTuner:
         self._recent.append(seconds_per_pair)
 
 
-#: which listed pairs of each row (particle i) compute_rates sums: all; a row's owned j
-#: only (the sorted list build puts them before its ghosts); the ghost j of the rows
-#: that have any. The last two, one after the other, give the rates of ALL_PAIRS bit
-#: for bit (numerics.stepper sums the owned pairs while the ghosts travel).
-ALL_PAIRS, OWNED_PAIRS, GHOST_PAIRS = 0, 1, 2
-
-
 @njit(cache=True, error_model="numpy", fastmath={"contract"}, inline="always")
 def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   rho: np.ndarray, pob2: np.ndarray, cs: np.ndarray, m: np.ndarray,
@@ -151,17 +144,13 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   free_slip_kind: np.ndarray | None = None, continuity: bool = True,
                   momentum: bool = True, level: np.ndarray | None = None,
                   class_constants: np.ndarray | None = None,
-                  skip_skin: bool = True, rows: int = ALL_PAIRS,
-                  split: tuple | None = None) -> None:
-    """The pair loop of ``compute_rates`` (inlined there, with the flags constant);
-    ``rows`` and ``split`` as there (ALL_PAIRS: split unused)."""
-    ghost_from, ghost_rows, held = split
-    if rows != GHOST_PAIRS:
-        for i in range(n_total):
-            if momentum:
-                ax[i] = 0.0
-                ay[i] = 0.0
-            drho[i] = 0.0
+                  skip_skin: bool = True) -> None:
+    """The pair loop of ``compute_rates`` (inlined there, with the flags constant)."""
+    for i in range(n_total):
+        if momentum:
+            ax[i] = 0.0
+            ay[i] = 0.0
+        drho[i] = 0.0
     s2 = support * support
     inv_h, cf = kernel_gradient_constants(kernel_code, h)
     cf *= grad_scale
@@ -177,10 +166,7 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     lvi = 0
     s2p, inv_hp, cfp, alpha_hp, eps_h2p, delta_hcp = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
     s2i, inv_hi, cfi, alpha_hi, eps_h2i, delta_hci = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
-    n_rows = len(ghost_rows) if rows == GHOST_PAIRS else n_total
-    n_held = 0
-    for q in range(n_rows):
-        i = ghost_rows[q] if rows == GHOST_PAIRS else q
+    for i in range(n_total):
         xi = x[i]
         yi = y[i]
         vxi = vx[i]
@@ -197,16 +183,7 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
         axi = 0.0
         ayi = 0.0
         dri = 0.0
-        k_first = pair_start[i]
-        k_end = pair_start[i + 1]
-        if rows == OWNED_PAIRS:
-            k_end = ghost_from[i]
-        elif rows == GHOST_PAIRS:  # resume the row where the owned part held it
-            k_first = ghost_from[i]
-            axi = held[3 * q]
-            ayi = held[3 * q + 1]
-            dri = held[3 * q + 2]
-        for k in range(np.uint64(k_first), np.uint64(k_end)):
+        for k in range(np.uint64(pair_start[i]), np.uint64(pair_start[i + 1])):
             j = pair_j[k]
             dx = xi - x[j]
             dy = yi - y[j]
@@ -245,14 +222,6 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                 ayi -= mj * fy
                 ax[j] += mi * fx
                 ay[j] += mi * fy
-        if rows == OWNED_PAIRS and k_end < pair_start[i + 1]:
-            # a row with ghost pairs: its sums wait for them (rows with j > i only, so
-            # every term i gets as a j is in before they land, as in one pass)
-            held[3 * n_held] = axi
-            held[3 * n_held + 1] = ayi
-            held[3 * n_held + 2] = dri
-            n_held += 1
-            continue
         if momentum:
             ax[i] += axi
             ay[i] += ayi
@@ -269,8 +238,7 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   free_slip_kind: np.ndarray | None = None, continuity: bool = True,
                   momentum: bool = True, level: np.ndarray | None = None,
                   class_constants: np.ndarray | None = None,
-                  skip_skin: bool = True, rows: int = ALL_PAIRS,
-                  split: tuple | None = None) -> None:
+                  skip_skin: bool = True) -> None:
     """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
 
     For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
@@ -326,38 +294,22 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     the continuity pass took 563 us there against 519 us in its own copy, the
     momentum pass 754 against 708 us, for the same results bit for bit
     (benchmarks/NOTES.md 21).
-
-    In two parts, for a step that sums its owned pairs while the ghosts travel
-    (numerics.stepper; both equations, whatever the flags): ``split`` = (ghost_from
-    (n_total,), where each row's ghost j begin (NeighbourList.ghost_from); ghost_rows,
-    the rows with any, ascending; held (3 len(ghost_rows),), room for those rows'
-    running sums between the parts). ``rows = OWNED_PAIRS`` zeroes the rates and sums
-    every row up to its ghosts, holding the sums of the rows in ghost_rows;
-    ``GHOST_PAIRS`` then finishes those rows. Together: the rates of one pass
-    (ALL_PAIRS), bit for bit. Without ``split`` (None) that branch is compiled out.
-    (The arguments stay under 30: CPython passes a longer call as f(*args), which
-    numba does not inline.)
     """
-    if split is not None:
+    if continuity and momentum:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
                     grad_scale, delta_hc, free_slip_kind, True, True, level,
-                    class_constants, skip_skin, rows, split)
-    elif continuity and momentum:
-        _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
-                    kernel_code, h, support, alpha, eps, ax, ay, drho,
-                    grad_scale, delta_hc, free_slip_kind, True, True, level,
-                    class_constants, skip_skin, ALL_PAIRS, (pair_start, pair_start, ax))
+                    class_constants, skip_skin)
     elif continuity:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
                     grad_scale, delta_hc, free_slip_kind, True, False, level,
-                    class_constants, skip_skin, ALL_PAIRS, (pair_start, pair_start, ax))
+                    class_constants, skip_skin)
     elif momentum:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
                     grad_scale, delta_hc, free_slip_kind, False, True, level,
-                    class_constants, skip_skin, ALL_PAIRS, (pair_start, pair_start, ax))
+                    class_constants, skip_skin)
     else:  # neither equation: what the loop would do, without a fourth copy of it
         for i in range(n_total):
             drho[i] = 0.0

@@ -1,34 +1,24 @@
 """Steps of the predictor integrator between list rebuilds in one jitted loop, as LAMMPS
-runs its steps between reneighbourings, with the owned pairs summed while the ghosts
-travel.
+runs its steps between reneighbourings.
 
 The Python step (``Simulation.advance`` then ``track_peak``) calls ~10 jitted kernels
 and ~3 MPI functions a step; the interpreter, numba's dispatch and mpi4py cost ~85 us a
 step (the paper scene at R0/dL 5, one rank), paid on every rank, so on two ranks they do
-not halve (a two-rank step at R0/dL 40 takes ~900 us; benchmarks/NOTES.md 29). Here the
-same kernels run in one ``@njit`` loop, MPI through ``parallel.native_mpi``; the loop
-returns to Python when the list check cannot clear the list (a rebuild or the full
-relative-motion test is due), after the ghosts have been refreshed, so that Python
-continues that step (``Simulation.advance(reduced=)``). ``Simulation.run`` uses it for
-the configurations below (``Simulation.jit_loop``); tests/test_stepper.py holds the two
+not halve (a two-rank step at R0/dL 40 takes ~900 us; benchmarks/NOTES.md 29). Here the same kernels run in one ``@njit`` loop, MPI through
+``parallel.native_mpi``; the loop returns to Python when the list check cannot clear
+the list (a rebuild or the full relative-motion test is due), after the ghosts have
+been refreshed, so that Python continues that step (``Simulation.advance(reduced=)``).
+``Simulation.run`` uses it for the configurations below (``Simulation.jit_loop``);
+the order of the calls is the Python step's, and tests/test_stepper.py holds the two
 to the same bits (60 steps, and whole runs with rebuilds, on one rank and two).
 
 Per step, as the Python path with ``time.integrator = "predictor"``, a fixed dt, no
 Adami wall, no far-field ring, no symmetry plane, one resolution level:
 
-    kick_drift; d2, moved2 = displacements since the build and the last full test;
-    pack ghost rows, MPI_Startall; MPI_Iallreduce (MAX) of the list check's bounds;
-    update_eos of the owned particles; compute_rates over the owned pairs (OWNED_PAIRS);
-    MPI_Waitall (the reduction, then the ghosts), unpack; verdict
-    (neighbours.list_verdict_code); update_eos of the ghosts; compute_rates over the
-    ghost pairs (GHOST_PAIRS); final_kick; the wall probe's sums.
-
-The owned pairs are summed while the other rank's ghost rows and bounds travel (sent
-in eager-sized chunks, parallel.slabs, so they arrive without the receiver in MPI): a
-partner late by up to that pass (~90% of the pair work) costs no wait. The pass is
-speculative: where the verdict says the list must go, Python's step recomputes the
-rates from the start. The two parts give the one pass's rates bit for bit
-(rates.compute_rates), so the Python step stays the reference.
+    kick_drift; pack ghost rows, MPI_Startall; d2, moved2 = displacements since the
+    build and the last full test; MPI_Allreduce (MAX) of the list check's bounds;
+    verdict (neighbours.list_verdict_code); MPI_Waitall, unpack; update_eos;
+    compute_rates (continuity and momentum); final_kick; the wall probe's sums.
 """
 
 from __future__ import annotations
@@ -41,8 +31,8 @@ from numba import njit
 from sphmpi.diagnostics.probes import liquid_shepard_sums
 from sphmpi.numerics.integrator import final_kick, kick_drift
 from sphmpi.numerics.neighbours import LIST_HOLDS, list_verdict_code, max_displacement2
-from sphmpi.numerics.rates import GHOST_PAIRS, OWNED_PAIRS, compute_rates, update_eos
-from sphmpi.parallel.native_mpi import call_iallreduce, call_startall, call_waitall, call_wtime
+from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.parallel.native_mpi import call_allreduce, call_startall, call_waitall, call_wtime
 from sphmpi.parallel.slabs import pack_rows, unpack_rows
 
 #: phase_times entries (the solver's PHASES of the same names)
@@ -58,56 +48,42 @@ def _lap(wtime, t0, phase_times, phase):
 
 
 @njit(cache=True)
-def predictor_steps(k, dt, mpi, handles, statuses, dtype_h, op_h, comm_h, request,
+def predictor_steps(k, dt, mpi, handles, statuses, dtype_h, op_h, comm_h,
                     send0, sbuf0, send1, sbuf1, rbuf0, start0, rbuf1, start1,
                     x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, p, pob2, cs, m,
                     xb, yb, cx, cy, has_checked, extent, skin, max_motion,
-                    n_local, n_total, pair_start, pair_j, ghost_from, ghost_rows, held,
-                    kernel_code, h, support, alpha, eps,
+                    n_local, n_total, pair_start, pair_j, kernel_code, h, support, alpha, eps,
                     grad_scale, delta_hc, class_constants, skip_skin, rho0, c0, b,
                     dynamic_wall, wall_rho_min, bounds, reduced,
                     probe_x, probe_y, image_of, cell_start, cell_index, gx0, gy0, gsize, ncx,
                     ncy, probe_rows, probe_spacing, probe_out, phase_times):
     """Up to ``k`` predictor steps of size ``dt`` [s]; ``mpi`` the addresses of
-    (MPI_Startall, MPI_Waitall, MPI_Iallreduce, MPI_Wtime), ``handles`` the persistent
-    ghost requests (native_mpi.request_handles; empty on one rank, where nothing is
-    sent), ``request`` a native_mpi.request_slot for the reduction.
-    ``bounds`` (9,) and ``reduced`` (9,) as the solver's list-check buffer; ghost_from,
-    ghost_rows the list's (NeighbourList), ``held`` (3 len(ghost_rows),) room for
-    rates.compute_rates' two parts; probe sums of step s go to probe_out[s] (2,
-    n_points); the seconds [s] of each phase are added to phase_times (6,) (INTEGRATE
-    ... PROBE, and WAITS: those in MPI_Waitall, part of NEIGHBOUR and GHOSTS). Returns
-    (steps completed, stopped): stopped means the last step was begun and stopped after
-    its ghost refresh, the list not cleared (the reduced bounds in ``reduced``)."""
-    startall, waitall, iallreduce, wtime = mpi[0], mpi[1], mpi[2], mpi[3]
-    split = (ghost_from, ghost_rows, held)
+    (MPI_Startall, MPI_Waitall, MPI_Allreduce, MPI_Wtime), ``handles`` the persistent ghost
+    requests (native_mpi.request_handles; empty on one rank, where nothing is sent).
+    ``bounds`` (9,) and ``reduced`` (9,) as the solver's list-check buffer; probe sums
+    of step s go to probe_out[s] (2, n_points); the seconds [s] of each phase are added
+    to phase_times (6,) (INTEGRATE ... PROBE, and WAITS: those in MPI_Allreduce and
+    MPI_Waitall, part of NEIGHBOUR and GHOSTS). Returns (steps completed, stopped):
+    stopped means the last step was begun and stopped after its ghost refresh, the
+    list not cleared (the reduced bounds in ``reduced``)."""
+    startall, waitall, allreduce, wtime = mpi[0], mpi[1], mpi[2], mpi[3]
     t = call_wtime(wtime)
     for s in range(k):
         kick_drift(x, y, vx, vy, rho, ax, ay, drho, kind, vxe, vye, rhoe, n_local, dt,
                    dynamic_wall, wall_rho_min)
         t = _lap(wtime, t, phase_times, INTEGRATE)
-        bounds[0] = max_displacement2(x, y, xb, yb, n_local)
-        bounds[1] = max_displacement2(x, y, cx, cy, n_local) if has_checked else np.inf
-        bounds[2] = extent
-        t = _lap(wtime, t, phase_times, NEIGHBOUR)
         if len(handles):
             pack_rows(send0, sbuf0, x, y, vxe, vye, rhoe)
             pack_rows(send1, sbuf1, x, y, vxe, vye, rhoe)
             call_startall(startall, len(handles), handles.ctypes.data)
-            call_iallreduce(iallreduce, bounds.ctypes.data, reduced.ctypes.data, len(bounds),
-                            dtype_h, op_h, comm_h, request.ctypes.data)
-            t = _lap(wtime, t, phase_times, GHOSTS)
-        else:
-            reduced[:] = bounds
-        # the owned pairs while the ghosts travel (thrown away if the list must go)
-        update_eos(rhoe, p, pob2, cs, n_local, rho0, c0, b)
-        compute_rates(x, y, vxe, vye, rhoe, pob2, cs, m, pair_start, pair_j, n_total,
-                      kernel_code, h, support, alpha, eps, ax, ay, drho, grad_scale, delta_hc,
-                      None, True, True, None, class_constants, skip_skin, OWNED_PAIRS,
-                      split)
-        t = _lap(wtime, t, phase_times, RATES)
+        t = _lap(wtime, t, phase_times, GHOSTS)
+        bounds[0] = max_displacement2(x, y, xb, yb, n_local)
+        bounds[1] = max_displacement2(x, y, cx, cy, n_local) if has_checked else np.inf
+        bounds[2] = extent
         if len(handles):
-            call_waitall(waitall, 1, request.ctypes.data, statuses.ctypes.data)
+            t = _lap(wtime, t, phase_times, NEIGHBOUR)
+            call_allreduce(allreduce, bounds.ctypes.data, reduced.ctypes.data, len(bounds),
+                           dtype_h, op_h, comm_h)
             t0 = t
             t = _lap(wtime, t, phase_times, NEIGHBOUR)
             phase_times[WAITS] += t - t0
@@ -118,15 +94,16 @@ def predictor_steps(k, dt, mpi, handles, statuses, dtype_h, op_h, comm_h, reques
             unpack_rows(start0, rbuf0, x, y, vxe, vye, rhoe)
             unpack_rows(start1, rbuf1, x, y, vxe, vye, rhoe)
             t = _lap(wtime, t, phase_times, GHOSTS)
+        else:
+            reduced[:] = bounds
+            t = _lap(wtime, t, phase_times, NEIGHBOUR)
         if list_verdict_code(reduced[0], reduced[1], reduced[2], skin,
                              max_motion) != LIST_HOLDS:
             return s, True
-        update_eos(rhoe[n_local:], p[n_local:], pob2[n_local:], cs[n_local:],
-                   n_total - n_local, rho0, c0, b)
+        update_eos(rhoe, p, pob2, cs, n_total, rho0, c0, b)
         compute_rates(x, y, vxe, vye, rhoe, pob2, cs, m, pair_start, pair_j, n_total,
                       kernel_code, h, support, alpha, eps, ax, ay, drho, grad_scale, delta_hc,
-                      None, True, True, None, class_constants, skip_skin, GHOST_PAIRS,
-                      split)
+                      None, True, True, None, class_constants, skip_skin)
         t = _lap(wtime, t, phase_times, RATES)
         final_kick(vx, vy, rho, ax, ay, drho, kind, n_local, dt, dynamic_wall, wall_rho_min)
         t = _lap(wtime, t, phase_times, INTEGRATE)

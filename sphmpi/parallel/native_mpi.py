@@ -11,8 +11,7 @@ bytes in MPICH, a pointer in Open MPI):
 
     int MPI_Startall(int count, MPI_Request requests[])
     int MPI_Waitall(int count, MPI_Request requests[], MPI_Status statuses[])
-    int MPI_Iallreduce(const void *send, void *recv, int count, MPI_Datatype, MPI_Op,
-                       MPI_Comm, MPI_Request *request)
+    int MPI_Allreduce(const void *send, void *recv, int count, MPI_Datatype, MPI_Op, MPI_Comm)
     double MPI_Wtime(void)
 """
 
@@ -53,12 +52,6 @@ def request_handles(requests: Sequence[MPI.Request]) -> np.ndarray:
     dtype = _handle_dtype(MPI.Request)
     mask = (1 << (8 * np.dtype(dtype).itemsize)) - 1  # mpi4py sign-extends 4-byte handles
     return np.array([MPI._handleof(r) & mask for r in requests], dtype=dtype)
-
-
-def request_slot() -> np.ndarray:
-    """Room for one MPI_Request (1,), for MPI_Iallreduce to fill and MPI_Waitall to
-    complete."""
-    return np.zeros(1, dtype=_handle_dtype(MPI.Request))
 
 
 def status_buffer(n: int) -> np.ndarray:
@@ -103,17 +96,15 @@ def call_waitall(typingctx, address, count, requests, statuses):
 
 
 @intrinsic
-def call_iallreduce(typingctx, address, send, recv, count, datatype, op, comm, request):
-    """MPI_Iallreduce(send, recv, count, datatype, op, comm, request) at ``address``;
-    send, recv and request addresses of arrays (request: a request_slot(), completed by
-    MPI_Waitall), the handles integers of their C type's size."""
+def call_allreduce(typingctx, address, send, recv, count, datatype, op, comm):
+    """MPI_Allreduce(send, recv, count, datatype, op, comm) at ``address``; send and
+    recv addresses of arrays, the handles integers of their C type's size."""
     def codegen(context, builder, signature, args):
         i32 = ir.IntType(32)
-        handle_types = [context.get_value_type(t) for t in signature.args[4:7]]
-        fnty = ir.FunctionType(i32, [_ptr(), _ptr(), i32, *handle_types, _ptr()])
+        handle_types = [context.get_value_type(t) for t in signature.args[4:]]
+        fnty = ir.FunctionType(i32, [_ptr(), _ptr(), i32, *handle_types])
         fn = builder.inttoptr(args[0], fnty.as_pointer())
         return builder.call(fn, [builder.inttoptr(args[1], _ptr()),
                                  builder.inttoptr(args[2], _ptr()),
-                                 builder.trunc(args[3], i32), *args[4:7],
-                                 builder.inttoptr(args[7], _ptr())])
-    return types.int32(address, send, recv, count, datatype, op, comm, request), codegen
+                                 builder.trunc(args[3], i32), *args[4:]])
+    return types.int32(address, send, recv, count, datatype, op, comm), codegen
