@@ -51,8 +51,12 @@ def test_setup_outside_the_clock(tmp_path):
 
     from sphmpi.solver import Simulation
 
-    sim = Simulation(load_config(overrides=[*SETS, f"output.dir={tmp_path}"],
-                                 preset="paper"), MPI.COMM_SELF)
+    def simulation(out: str) -> Simulation:
+        return Simulation(load_config(overrides=[*SETS, f"output.dir={out}"],
+                                      preset="paper"), MPI.COMM_SELF)
+
+    simulation(str(tmp_path / "warm")).run()  # a cold numba cache compiles in the loop
+    sim = simulation(str(tmp_path / "run"))
     assert sim.jit_loop
     diagnostics, segment, calls = sim.diagnostics, sim._jitted_segment, []
 
