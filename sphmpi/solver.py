@@ -985,6 +985,7 @@ class Simulation:
                     self._flush_probe()  # samples not yet summed may move the end time
                     if st.time >= self.end_time():
                         break
+                # the first step in Python: first_step_done_after is taken after one
                 k = (self._segment_length(every_steps)
                      if self.jit_loop and st.step > steps_at_start else 0)
                 if k:

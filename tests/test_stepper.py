@@ -52,7 +52,7 @@ def compare(tmp: str) -> dict:
     return out
 
 
-def whole_runs(tmp: str, balance: str = "work") -> dict:
+def whole_runs(tmp: str) -> dict:
     """The same run through ``Simulation.run`` with and without the jitted loop: its
     series, rebuilds and final state, and whether they are the same bits."""
     from mpi4py import MPI
@@ -62,8 +62,8 @@ def whole_runs(tmp: str, balance: str = "work") -> dict:
     comm = MPI.COMM_WORLD
     # a thin skin, so that the list checks fail and the lists are rebuilt in the run:
     # the jitted loop stops at those checks and the Python step finishes them
-    sets = [*SETS[:-1], f"parallel.balance={balance}", "output.every=50",
-            "time.t_end=6e-8", "sph.skin=0.02", f"output.dir={tmp}"]
+    sets = [*SETS, "output.every=50", "time.t_end=6e-8", "sph.skin=0.02",
+            f"output.dir={tmp}"]
     runs = {}
     for jit in (False, True):
         sim = Simulation(load_config(overrides=sets, preset="paper"), comm)
