@@ -329,6 +329,14 @@ def test_cli_run_writes_timeseries_and_summary(tmp_path: Path) -> None:
     cfg = load_config(overrides=CLI_SCENE + [f"output.dir={out}"])
     assert summary["config"] == json.loads(json.dumps(cfg.to_dict()))
     assert summary["n_particles"] == Simulation(cfg).n_particles
+    # every number in summary.json has its unit in the file
+    numbers = {k for k, v in summary.items()
+               if k != "units" and not isinstance(v, (str, bool)) and
+               (isinstance(v, (int, float, list, dict)) or v is None)}
+    numbers -= {"config"}
+    assert numbers == set(summary["units"]), numbers ^ set(summary["units"])
+    assert summary["units"]["wall_impulse"] == "Pa s"
+    assert summary["units"]["peak_wall_force"] == "N m-1"
 
     with xr.open_dataset(out / "timeseries.nc") as ds:
         names = set(ds.variables)

@@ -125,6 +125,7 @@ import xarray as xr
 from sphmpi import __version__
 from sphmpi.io import atomic_path
 from sphmpi.io.provenance import git_commit
+from sphmpi.io.summary import SUMMARY_UNITS
 
 from .results import (CaseCheck, check_case, collapse_measured, instability_reason,
                       instability_time, summary_number)
@@ -150,29 +151,31 @@ REFERENCES = ("Albano & Alexiadis, Appl. Sci. 11 (2021) 3500, doi:10.3390/app110
               "Rayleigh, Phil. Mag. 34 (1917) 94-98; Plesset & Chapman, J. Fluid Mech. 47 "
               "(1971) 283-290")
 
-# name -> (units, long_name) of the per-case scalars, taken from summary.json
-_SCALARS: dict[str, tuple[str, str]] = {
-    "collapse_time": ("s", "collapse time t_gamma: first time the void area is <= 1% of "
-                           "its initial value"),
-    "peak_wall_pressure": ("Pa", "peak pressure of the 0.01 mm wall probe under the cavity "
-                                 "centre"),
-    "peak_wall_pressure_time": ("s", "time of the peak wall pressure"),
-    "max_jet_speed": ("m s-1", "largest downward liquid speed on the axis inside the initial "
-                               "cavity"),
-    "wall_impulse": ("Pa s", "wall impulse: time integral of the excess pressure (p - P_inf)^+ "
-                             "of the 0.01 mm wall probe under the cavity centre"),
-    "peak_wall_force": ("N m-1", "peak over time of the wall force per unit depth: integral "
-                                 "of (p - P_inf) dx along the wall"),
-    "peak_wall_force_time": ("s", "time of the peak wall force"),
-    "rayleigh_plesset_collapse_time": ("s", "2D Rayleigh-Plesset collapse time (paper Eq 6, "
-                                            "r_inf = R_S) to R = 0.1 R0, the radius at which "
-                                            "the void area is 1% of its initial value"),
-    "wall_seconds": ("s", "wall-clock time of the run"),
-    "core_seconds": ("s", "cost of the run: wall_seconds x MPI ranks"),
-    "particle_steps": ("1", "cost of the run: n_particles x n_steps"),
-    "n_particles": ("1", "number of SPH particles (liquid and boundary)"),
-    "n_steps": ("1", "number of time steps"),
+# name -> long_name of the per-case scalars, taken from summary.json
+_SCALAR_LONG_NAMES: dict[str, str] = {
+    "collapse_time": "collapse time t_gamma: first time the void area is <= 1% of its initial "
+                     "value",
+    "peak_wall_pressure": "peak pressure of the 0.01 mm wall probe under the cavity centre",
+    "peak_wall_pressure_time": "time of the peak wall pressure",
+    "max_jet_speed": "largest downward liquid speed on the axis inside the initial cavity",
+    "wall_impulse": "wall impulse: time integral of the excess pressure (p - P_inf)^+ of the "
+                    "0.01 mm wall probe under the cavity centre",
+    "peak_wall_force": "peak over time of the wall force per unit depth: integral of "
+                       "(p - P_inf) dx along the wall",
+    "peak_wall_force_time": "time of the peak wall force",
+    "rayleigh_plesset_collapse_time": "2D Rayleigh-Plesset collapse time (paper Eq 6, r_inf = "
+                                      "R_S) to R = 0.1 R0, the radius at which the void area "
+                                      "is 1% of its initial value",
+    "wall_seconds": "wall-clock time of the run",
+    "core_seconds": "cost of the run: wall_seconds x MPI ranks",
+    "particle_steps": "cost of the run: n_particles x n_steps",
+    "n_particles": "number of SPH particles (liquid and boundary)",
+    "n_steps": "number of time steps",
 }
+# name -> (units, long_name): the units summary.json gives, and those of the cube's own costs
+_SCALARS: dict[str, tuple[str, str]] = {
+    name: ({"core_seconds": "s", "particle_steps": "1"}.get(name) or SUMMARY_UNITS[name], long)
+    for name, long in _SCALAR_LONG_NAMES.items()}
 # reference-case long_names where the meaning differs (no wall: the probe is at the centre)
 _REFERENCE_LONG: dict[str, str] = {
     "collapse_time": "no-wall collapse time t_inf: first time the void area is <= 1% of its "

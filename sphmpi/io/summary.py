@@ -1,4 +1,5 @@
-"""JSON run summary (``summary.json``): key results of one run.
+"""JSON run summary (``summary.json``): key results of one run, with the units of its
+numbers under "units".
 
 Written atomically, indented by 2, keys sorted (stable diffs between runs).
 JSON has no NaN or infinity, so non-finite floats (e.g. a collapse time
@@ -18,7 +19,21 @@ import numpy as np
 
 from .atomic import atomic_write_text
 
-__all__ = ["write_summary", "read_summary"]
+__all__ = ["SUMMARY_UNITS", "write_summary", "read_summary"]
+
+#: the units (UDUNITS strings, as in the netCDF files) of summary.json's numbers, written
+#: into it as "units" (sphmpi.run.recorder) so that the file says what its numbers are;
+#: "timing" and "wait_seconds" hold seconds, "work_shares" fractions of the work
+SUMMARY_UNITS: dict[str, str] = {
+    "collapse_time": "s", "max_jet_speed": "m s-1",
+    "min_liquid_pressure": "Pa", "min_liquid_pressure_time": "s",
+    "peak_wall_pressure": "Pa", "peak_wall_pressure_time": "s", "wall_impulse": "Pa s",
+    "peak_wall_force": "N m-1", "peak_wall_force_time": "s", "last_loud_time": "s",
+    "rayleigh_plesset_collapse_time": "s", "n_particles": "1", "n_liquid": "1",
+    "n_steps": "1", "n_neighbour_builds": "1", "wall_seconds": "s",
+    "total_wall_seconds": "s", "particle_steps_per_second": "s-1", "ranks": "1",
+    "n_rebalances": "1", "work_shares": "1", "wait_seconds": "s", "comm_seconds": "s",
+    "timing": "s", "final_time": "s", "first_step_done_after": "s"}
 
 
 def _jsonable(value: Any, where: str) -> Any:

@@ -24,6 +24,7 @@ from sphmpi.diagnostics.probes import (VOID_PHI, fluid_fraction_at_points,
                                        wall_sample_sums)
 from sphmpi.diagnostics.wall_load import WallLoad
 from sphmpi.io.provenance import git_commit
+from sphmpi.io.summary import SUMMARY_UNITS
 from sphmpi.numerics.neighbours import NeighbourList, max_motion
 from sphmpi.parallel.slabs import SlabDomain
 from sphmpi.physics.eos import liquid_pressure
@@ -285,4 +286,5 @@ class Recorder:
             "final_time": st.time,
             "first_step_done_after": first_step_done_after,
             **({"instability": st.instability} if st.instability else {}),
+            "units": SUMMARY_UNITS,
         }
