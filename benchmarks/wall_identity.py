@@ -11,7 +11,8 @@ and collapse time against the free collapse's.
         --out benchmarks/results/wall_identity.md
 
 Runs already complete in --runs (a summary.json) are reused, so an interrupted
-benchmark resumes.
+benchmark resumes, and the table shows every run in --runs: a finer resolution can be
+added for some walls alone, e.g. ``--resolution 160 --p-inf 5e6 --walls adami``.
 """
 
 from __future__ import annotations
@@ -73,8 +74,9 @@ def table(runs: Path, resolutions: list[int], pressures: list[float]) -> str:
                     cells.append(text)
                 lines.append(f"| {res} | {p / 1e6:g} | {label} | {s['status']} | "
                              + " | ".join(cells) + " |")
-    commits = sorted({str((_summary(case_dir(runs, r, p, label)) or {}).get("git_commit"))
-                      for r in resolutions for p in pressures for label in ("free", *WALLS)})
+    summaries = [_summary(case_dir(runs, r, p, label))
+                 for r in resolutions for p in pressures for label in ("free", *WALLS)]
+    commits = sorted({str(s.get("git_commit")) for s in summaries if s is not None})
     lines += ["", f"Runs of sphmpi commit(s): {', '.join(commits)}."]
     return "\n".join(lines) + "\n"
 
@@ -90,13 +92,17 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/wall_identity.md"))
     ap.add_argument("--resolution", type=int, nargs="+", default=[40, 80])
     ap.add_argument("--p-inf", type=float, nargs="+", default=[5e6, 5e7])
+    ap.add_argument("--walls", nargs="+", choices=WALLS, default=list(WALLS),
+                    help="the wall models to run (the table shows every run present)")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args()
     cases = [(r, p, label) for r in a.resolution for p in a.p_inf
-             for label in ("free", *WALLS)]
+             for label in ("free", *a.walls)]
     with ThreadPoolExecutor(a.jobs) as pool:
         list(pool.map(lambda c: run_case(a.runs, *c), cases))
-    text = table(a.runs, a.resolution, a.p_inf)
+    present = [d.name.split("_") for d in a.runs.glob("r*_p*_*") if (d / "summary.json").exists()]
+    text = table(a.runs, sorted({int(r[1:]) for r, _, _ in present}),
+                 sorted({float(p[1:]) for _, p, _ in present}))
     a.out.write_text(text)
     print(text)
 
