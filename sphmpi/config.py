@@ -25,6 +25,7 @@ KERNELS = ("wendland_c2", "cubic_spline", "lucy")
 WALLS = ("mirror", "dynamic", "fixed_density", "adami")
 BOUNDARIES = ("pressure", "fixed_shell")
 SYMMETRIES = ("none", "half", "quarter", "auto")
+GEOMETRIES = ("planar", "axisymmetric")
 #: sph.tension (physics.eos.TENSION_MODELS, kept here so that config imports no numba)
 TENSION_MODELS = ("tait", "cutoff")
 INTEGRATORS = ("symplectic", "predictor")
@@ -74,6 +75,10 @@ class SceneConfig:
     #: ring and the wall have twice the spacing (scene.geometry); "none": dL everywhere;
     #: "auto": AUTO_FINE_RADIUS where the scene admits it (:func:`resolve_fine_radius`)
     fine_radius: float | str = "auto"
+    #: "planar": the (x, y) plane of a cylindrical cavity, masses per unit depth [kg/m];
+    #: "axisymmetric": the (r, z) half plane of a spherical cavity on the axis x = r = 0,
+    #: ring masses [kg] (sphmpi.physics.axisymmetric)
+    geometry: str = "planar"
 
 
 @dataclass(frozen=True)
@@ -196,6 +201,11 @@ class Config:
         return self.scene.symmetry
 
     @property
+    def axisymmetric(self) -> bool:
+        """True for the (r, z) scene of a spherical cavity (scene.geometry)."""
+        return self.scene.geometry == "axisymmetric"
+
+    @property
     def mirror_planes(self) -> tuple[str, ...]:
         """Mirror planes through the cavity centre: () , ("x",) or ("x", "y")."""
         return {"none": (), "half": ("x",), "quarter": ("x", "y")}[self.symmetry]
@@ -253,6 +263,10 @@ OPTIONS: dict[str, dict[str, Option]] = {
             "(1.2, 50] cavity radii (beyond it particles have twice the spacing)",
             lambda v: v in ("auto", "none") or (_pos(v) and 1.2 < v <= 50),
             "it is in units of the cavity radius R0, e.g. 2.0"),
+        "geometry": Option(
+            "", 'must be "planar" (a cylindrical cavity in the (x, y) plane) or '
+            '"axisymmetric" (a spherical cavity: x is the distance r from the axis, y the '
+            "axial coordinate z)", lambda v: v in GEOMETRIES),
     },
     "sph": {
         "kernel": Option("", f"must be one of {', '.join(KERNELS)}", lambda v: v in KERNELS),
@@ -296,8 +310,9 @@ OPTIONS: dict[str, dict[str, Option]] = {
             "rho0", "must be in (1, 100] (a liquid density above this stops the run as "
             "unstable)", lambda v: _pos(v) and 1 < v <= 100, "it is a multiple of rho0, e.g. 2"),
         "max_kinetic_energy": Option(
-            "P_inf pi R0^2", "must be in (0, 1000] (liquid kinetic energy above this many "
-            "times the far field's work on the empty cavity stops the run as unstable)",
+            "P_inf pi R0^2 (axisymmetric: P_inf 4/3 pi R0^3)", "must be in (0, 1000] (liquid "
+            "kinetic energy above this many times the far field's work on the empty cavity "
+            "stops the run as unstable)",
             lambda v: _pos(v) and v <= 1000),
     },
     "time": {
@@ -491,10 +506,12 @@ def resolve_fine_radius(cfg: Config) -> float | str:
     two levels (sph.wall is not "adami", which takes two levels only when they are asked
     for: validated on fewer scenes, docs/design-notes.md, 'Two resolution levels'; liquid_radius >=
     AUTO_MIN_LIQUID_RADIUS; a coarse ring at least three coarse
-    kernel supports thick), else "none". Other values are returned as they are."""
+    kernel supports thick; the planar geometry), else "none". Other values are returned as they are."""
     s = cfg.scene
     if s.fine_radius != "auto":
         return s.fine_radius
+    if s.geometry == "axisymmetric":
+        return "none"
     coarse_support = 2.0 * _support_dl(cfg) / s.resolution  # [R0]
     if (cfg.sph.wall == "adami" or s.liquid_radius < AUTO_MIN_LIQUID_RADIUS
             or s.liquid_radius - AUTO_FINE_RADIUS < 3.0 * coarse_support):
@@ -516,6 +533,8 @@ def _check_consistency(cfg: Config) -> None:
     if s.symmetry == "quarter" and cfg.has_wall:
         raise ConfigError("scene.symmetry = 'quarter' needs the free collapse (standoff = "
                           "\"none\"): a wall breaks the up-down symmetry; use 'half'")
+    if s.geometry == "axisymmetric":
+        _check_axisymmetric(cfg)
     if cfg.sph.tension == "cutoff" and cfg.sph.vapour_pressure >= s.p_inf:
         raise ConfigError(f"sph.vapour_pressure = {cfg.sph.vapour_pressure:g} Pa is not below "
                           f"scene.p_inf = {s.p_inf:g} Pa: with sph.tension = \"cutoff\" the "
@@ -534,6 +553,22 @@ def _check_consistency(cfg: Config) -> None:
     if (s.liquid_radius - 1.0) * s.resolution < 3 * support:
         raise ConfigError(f"scene.liquid_radius = {s.liquid_radius}: the liquid ring must be at "
                           f"least three kernel supports thick at resolution {s.resolution}")
+
+
+def _check_axisymmetric(cfg: Config) -> None:
+    """The axisymmetric scene's rules: the axis is the mirror plane x = 0 of a half or
+    quarter domain, and the wall and resolution levels it supports."""
+    s = cfg.scene
+    if s.symmetry == "none":
+        raise ConfigError('scene.geometry = "axisymmetric" needs scene.symmetry = "half", '
+                          '"quarter" or "auto": the axis r = 0 is the mirror plane x = 0')
+    if cfg.has_wall and cfg.sph.wall != "mirror":
+        raise ConfigError(f'sph.wall = "{cfg.sph.wall}" is planar only: the axisymmetric '
+                          'scene takes the mirror wall (sph.wall = "mirror")')
+    if s.fine_radius not in ("auto", "none"):
+        raise ConfigError(f"scene.fine_radius = {s.fine_radius}: two resolution levels are "
+                          'planar only; use "none" (or "auto") with scene.geometry = '
+                          '"axisymmetric"')
 
 
 def estimated_particles(cfg: Config) -> float:

@@ -91,8 +91,9 @@ class Simulation:
         self.balance = BalanceWindow(self.domain, self.recorder.void_reach2, cfg.output.every)
         self.stepper = Stepper(cfg, self.geo, self.domain, self.state, self.timers,
                                self.recorder, self.balance, self.detector, self.b, self.p_min)
-        self.t_rp = rayleigh_collapse_time(cfg.scene.cavity_radius, cfg.scene.p_inf,
-                                           cfg.sph.rho0, self.geo.liquid_radius)
+        self.t_rp = rayleigh_collapse_time(
+            cfg.scene.cavity_radius, cfg.scene.p_inf, cfg.sph.rho0, self.geo.liquid_radius,
+            geometry="spherical" if cfg.axisymmetric else "planar")
         # Fault injection for the tests of error propagation across ranks:
         # SPHMPI_FAULT="rank:step" raises on that rank at that step.
         fault = os.environ.get("SPHMPI_FAULT", "")

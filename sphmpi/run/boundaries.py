@@ -51,8 +51,10 @@ class BoundaryFixes:
         #: [kg/m^3]: none with sph.wall_tension (the default)
         self.wall_density = (cfg.sph.wall == "dynamic",
                              -math.inf if cfg.sph.wall_tension else cfg.sph.rho0)
-        #: the far-field pressure ring (scene.boundary = "pressure")
+        #: the far-field pressure ring (scene.boundary = "pressure"), moving with the
+        #: flow of a line sink, or of a point sink on the axis in the axisymmetric scene
         self.ring = cfg.scene.boundary == "pressure"
+        self.spherical_sink = cfg.axisymmetric
         #: inner radius [m] of the far-field ring (pressure boundary), set with the
         #: next step at the end of each step (Stepper._reduce_step_end)
         self.ring_inner_radius = math.inf
@@ -92,11 +94,13 @@ class BoundaryFixes:
             return
         geo = self.geo
         r_out = min(self.ring_inner_radius, geo.liquid_radius)  # from _reduce_step_end
+        spherical = self.spherical_sink
         num, den = sink_fit_sums(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local,
-                                 r_out - geo.max_support, r_out, geo.image_y, geo.has_wall)
+                                 r_out - geo.max_support, r_out, geo.image_y, geo.has_wall,
+                                 spherical)
         sums = self._sums
         sums[0], sums[1] = num, den
         num, den = self.domain.reduce_in_place(sums, MPI.SUM)
         q = num / den if den > 0 else 0.0
         set_farfield_velocity(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local, q,
-                              geo.image_y, geo.has_wall)
+                              geo.image_y, geo.has_wall, spherical)

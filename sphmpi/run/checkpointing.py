@@ -10,6 +10,7 @@ to stop is taken on values agreed over the ranks (:class:`Checkpointer`).
 
 from __future__ import annotations
 
+import math
 import time as wallclock
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,7 +55,8 @@ def gather_checkpoint(cfg: Config, ps: ParticleSet, domain: SlabDomain, recorder
         return None
     particles = {f: np.concatenate([p[f] for p in parts]) for f in CHECKPOINT_FIELDS}
     state = {"step": st.step, "time": st.time, "dt": st.dt,
-             "initial_void_area": st.initial_void_area, **recorder.wall_load.state(),
+             "initial_void_area": st.initial_void_area,
+             "initial_void_volume": st.initial_void_volume, **recorder.wall_load.state(),
              "earlier_wall_seconds": st.earlier_wall_seconds + loop_seconds,
              "n_rebuilds": st.n_rebuilds, "n_rebalances": dom.n_rebalances,
              "work_shares": dom.shares.tolist(),
@@ -98,6 +100,7 @@ def restore_checkpoint(ck: Checkpoint, domain: SlabDomain) -> Restored:
     ps = ParticleSet(n_local=int(counts[dom.rank]), **arrays)
     st = RunState(step=int(s["step"]), time=float(s["time"]), dt=float(s["dt"]),
                   initial_void_area=float(s["initial_void_area"]),
+                  initial_void_volume=float(s.get("initial_void_volume", math.nan)),
                   wall_profile=list(ck.series["wall_pressure_profile"]),
                   earlier_wall_seconds=float(s.get("earlier_wall_seconds", 0.0)),
                   n_rebuilds=int(s["n_rebuilds"]),

@@ -28,6 +28,7 @@ from sphmpi.io.summary import SUMMARY_UNITS
 from sphmpi.numerics.neighbours import NeighbourList, max_motion
 from sphmpi.parallel.slabs import SlabDomain
 from sphmpi.physics.eos import liquid_pressure
+from sphmpi.run.geometry_terms import geometry_terms
 from sphmpi.run.state import SERIES, RunState
 from sphmpi.run.stability import ParticleCountError
 from sphmpi.scene.geometry import SceneGeometry
@@ -85,6 +86,9 @@ class Recorder:
                                   "x" in cfg.mirror_planes, len(g.line_x))
         # reported quantities are those of the full scene
         self.symmetry_factor = 2 ** len(cfg.mirror_planes)
+        #: what scene.geometry adds: the pair sums' masses, the void volume, the factor
+        #: of the liquid's mass and kinetic energy (run.geometry_terms)
+        self.terms = geometry_terms(cfg, g.void_x, g.void_cell_area)
 
     # -- the wall probe, every step ----------------------------------------------
     def free_probe_rows(self) -> int:
@@ -112,7 +116,7 @@ class Recorder:
         wall line into ``wsum`` [-] and ``pw`` [Pa] (n_probe + n_line,), as the void
         test does for phi (``moved2`` [m^2]: see probe_reach_moved)."""
         geo, grid, g = self.geo, nlist.grid, self.grids
-        wall_sample_sums(g.sample_sets, ps.x, ps.y, ps.m, ps.rho, ps.kind,
+        wall_sample_sums(g.sample_sets, ps.x, ps.y, self.terms.pair_masses(ps), ps.rho, ps.kind,
                          self.domain.image_of, grid.cell_start, grid.cell_index, grid.x0,
                          grid.y0, grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                          geo.support, self.cfg.sph.rho0, self.b, wsum, pw,
@@ -146,14 +150,14 @@ class Recorder:
         share.fill(0.0)
         self._void_share(ps, nlist, moved2, share)
         phi = dom.sum(share)
-        void_area = (float(np.count_nonzero(phi < VOID_PHI)) * g.void_cell_area
-                     * self.symmetry_factor)
+        void = phi < VOID_PHI
+        void_area = float(np.count_nonzero(void)) * g.void_cell_area * self.symmetry_factor
         count, mass, ke, vmax, jet, rmin, rmax = liquid_statistics(
             ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.m, ps.kind, ps.n_local, geo.dl,
             geo.cavity_radius)
         count, mass, ke, n_owned = dom.sum(np.array([count, mass, ke, ps.n_local], float))
-        mass *= self.symmetry_factor
-        ke *= self.symmetry_factor
+        mass *= self.terms.integral_factor
+        ke *= self.terms.integral_factor
         vmax, jet, rmax, neg_rmin = dom.max(np.array([vmax, jet, rmax, -rmin]))
         rmin = -neg_rmin
         n_particles, n_liquid = counts
@@ -164,10 +168,9 @@ class Recorder:
                 f"({n_liquid} liquid)")
         if not math.isfinite(st.initial_void_area):
             st.initial_void_area = void_area
-        a0 = st.initial_void_area
         return {
             "time": st.time, "step": float(st.step), "dt": st.dt, "void_area": void_area,
-            "equivalent_radius": geo.cavity_radius * math.sqrt(void_area / a0) if a0 > 0 else 0.0,
+            "equivalent_radius": self._equivalent_radius(void_area, void),
             "max_speed": vmax, "jet_speed": jet,
             "wall_probe_pressure": self.wall_load.last_probe,
             "wall_force": self.wall_load.last_force, "min_density": rmin, "max_density": rmax,
@@ -178,6 +181,20 @@ class Recorder:
                                                          self.p_min)),
         }
 
+    def _equivalent_radius(self, void_area: float, void: np.ndarray) -> float:
+        """R_eq [m]: R0 sqrt(A / A0) of the void area A (planar), R0 (V / V0)^(1/3) of
+        the void volume V (axisymmetric: the sphere of the same volume); 0 once the
+        first record found no void."""
+        st, r0 = self.state, self.geo.cavity_radius
+        if not self.terms.axisymmetric:
+            a0 = st.initial_void_area
+            return r0 * math.sqrt(void_area / a0) if a0 > 0 else 0.0
+        volume = self.terms.void_volume(void)
+        if not math.isfinite(st.initial_void_volume):
+            st.initial_void_volume = volume
+        v0 = st.initial_void_volume
+        return r0 * (volume / v0) ** (1.0 / 3.0) if v0 > 0 else 0.0
+
     def _void_share(self, ps: ParticleSet, nlist: NeighbourList, moved2: float,
                     phi: np.ndarray) -> None:
         """Add this rank's share of the fluid fraction at the void points into ``phi``
@@ -185,7 +202,8 @@ class Recorder:
         reach; the sum over ranks completes it (no density exchange to the ghosts)."""
         geo, grid, dom, g = self.geo, nlist.grid, self.domain, self.grids
         lo, hi = dom.reach(self._reach)
-        fluid_fraction_at_points(g.void_x, g.void_y, ps.x, ps.y, ps.m, ps.rho, dom.image_of,
+        fluid_fraction_at_points(g.void_x, g.void_y, ps.x, ps.y, self.terms.pair_masses(ps),
+                                 ps.rho, dom.image_of,
                                  grid.cell_start, grid.cell_index, grid.x0, grid.y0,
                                  grid.size, grid.ncx, grid.ncy, geo.kernel_code, geo.h,
                                  geo.support, self._void_cap, phi, lo, hi, dom.axis == "x",

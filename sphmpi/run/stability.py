@@ -50,6 +50,16 @@ class ParticleCountError(RuntimeError):
     """Particles were lost or duplicated across ranks (a bug, never physics)."""
 
 
+def cavity_work(cfg: Config) -> tuple[float, str, str]:
+    """The work the far field does on the empty cavity as it closes, P_inf times its
+    volume, with the energy's unit and the formula's name: P_inf pi R0^2 [J/m] per
+    unit depth (planar), P_inf 4/3 pi R0^3 [J] (axisymmetric: the sphere)."""
+    s = cfg.scene
+    if cfg.axisymmetric:
+        return s.p_inf * 4.0 / 3.0 * math.pi * s.cavity_radius**3, "J", "P_inf 4/3 pi R0^3"
+    return s.p_inf * math.pi * s.cavity_radius**2, "J/m", "P_inf pi R0^2"
+
+
 def _not_finite(ps: ParticleSet) -> np.ndarray:
     """1.0 for each owned particle with a non-finite position, velocity or density."""
     nl = ps.n_local
@@ -118,13 +128,12 @@ class InstabilityDetector:
                             "the far-field shell)", np.where(finite, outside, -np.inf))
 
     def kinetic_energy_bound(self) -> float:
-        """Largest physical liquid kinetic energy [J/m]: sph.max_kinetic_energy times the
-        work P_inf pi R0^2 the far field can do on the empty cavity (full scene, per
-        unit depth), plus the initial kinetic energy."""
-        s = self.cfg.scene
+        """Largest physical liquid kinetic energy [J/m planar, J axisymmetric]:
+        sph.max_kinetic_energy times the work the far field can do on the empty cavity
+        (:func:`cavity_work`, full scene), plus the initial kinetic energy."""
         recorded = self.state.series["kinetic_energy"]
         ke0 = recorded[0] if recorded else 0.0
-        return (self.cfg.sph.max_kinetic_energy * s.p_inf * math.pi * s.cavity_radius**2
+        return (self.cfg.sph.max_kinetic_energy * cavity_work(self.cfg)[0]
                 + (ke0 if math.isfinite(ke0) else 0.0))
 
     def check_diagnostics(self, d: dict[str, float], ps: ParticleSet) -> None:
@@ -151,11 +160,10 @@ class InstabilityDetector:
                 np.maximum(lo - rho, rho - hi))
         bound = self.kinetic_energy_bound()
         if d["kinetic_energy"] > bound:
-            s = self.cfg.scene
-            work = s.p_inf * math.pi * s.cavity_radius**2
+            work, unit, name = cavity_work(self.cfg)
             raise self.unstable(
-                ps, "kinetic_energy", f"liquid kinetic energy {d['kinetic_energy']:.4g} J/m "
-                f"= {d['kinetic_energy'] / work:.3g} P_inf pi R0^2 exceeds "
-                f"sph.max_kinetic_energy = {sph.max_kinetic_energy:g} P_inf pi R0^2 (more than "
+                ps, "kinetic_energy", f"liquid kinetic energy {d['kinetic_energy']:.4g} {unit} "
+                f"= {d['kinetic_energy'] / work:.3g} {name} exceeds "
+                f"sph.max_kinetic_energy = {sph.max_kinetic_energy:g} {name} (more than "
                 f"the far field can supply; max speed {d['max_speed']:.4g} m/s)",
                 ps.vx[:nl] ** 2 + ps.vy[:nl] ** 2)

@@ -24,6 +24,8 @@ class RunState:
     #: the wall line's pressures [Pa] at each recorded step (probes.ProbeGrids.line_x)
     wall_profile: list[np.ndarray] = field(default_factory=list)
     initial_void_area: float = math.nan
+    #: the first record's void volume [m^3] (axisymmetric scene; NaN planar)
+    initial_void_volume: float = math.nan
     n_rebuilds: int = 0
     collapse_time: float = math.nan
     #: loop wall time [s] of the earlier processes of a resumed run (checkpointed)

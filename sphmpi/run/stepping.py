@@ -192,7 +192,8 @@ class Stepper:
         tuner = self._skin_tuners[(continuity, momentum)]
         skip_skin = tuner.choose()
         t0 = wallclock.perf_counter()
-        compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs, ps.m,
+        compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs,
+                      self.recorder.terms.pair_masses(ps),
                       self.nlist.pair_start, self.nlist.pair_j, ps.n_total, geo.kernel_code,
                       geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
                       geo.grad_scale, self._delta_hc,
@@ -200,6 +201,8 @@ class Stepper:
                       continuity, momentum, ps.level if geo.refined else None,
                       self._class_constants, skip_skin)
         tuner.record((wallclock.perf_counter() - t0) / max(self.nlist.n_pairs, 1))
+        if continuity:
+            self.recorder.terms.add_continuity_terms(ps)
 
     def _evaluate_rates(self) -> None:
         """EOS (and the Adami wall), then the momentum equation, and with the predictor

@@ -17,7 +17,10 @@ Particles sit on a square lattice of spacing dL = R0 / resolution at
 lattice and the wall surface y = -d lies half a spacing from the first rows
 on either side. The shell (ring and wall) is one kernel support plus one
 spacing thick. Every particle starts at rest with the density of P_inf,
-rho = rho0 (1 + P_inf/B)^(1/7), and mass rho dL^2 (per unit depth).
+rho = rho0 (1 + P_inf/B)^(1/7), and mass rho dL^2 (per unit depth). In the
+axisymmetric scene (``scene.geometry``) x is the distance r from the axis, y the
+axial coordinate z, and a particle is the ring its lattice cell sweeps about the
+axis: mass 2 pi x rho dL^2 [kg] (sphmpi.physics.axisymmetric).
 
 Two resolution levels (``scene.fine_radius``): the lattice is cut into
 blocks of 2 x 2 points, aligned with x = 0 and y = -d. A block whose centre
@@ -37,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphmpi.config import Config, resolve_fine_radius
+from sphmpi.physics.axisymmetric import ring_masses
 from sphmpi.physics.eos import tait_density
 from sphmpi.physics.kernels import KERNEL_CODES, lattice_gradient_factor, support_radius
 from sphmpi.scene.particles import FARFIELD, LIQUID, WALL, ParticleSet
@@ -163,9 +167,12 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
     n = len(X)
     rho = np.full(n, geo.rho_init)
     spacing = dl * 2.0 ** level
+    mass = rho * spacing * spacing
+    if cfg.axisymmetric:
+        mass = ring_masses(mass, X)
     ps = ParticleSet(
         x=np.ascontiguousarray(X), y=np.ascontiguousarray(Y),
-        vx=np.zeros(n), vy=np.zeros(n), rho=rho, m=rho * spacing * spacing,
+        vx=np.zeros(n), vy=np.zeros(n), rho=rho, m=mass,
         kind=kind.astype(np.int8), pid=np.arange(n, dtype=np.int64), n_local=n,
         level=level,
     )

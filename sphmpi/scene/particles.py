@@ -38,7 +38,8 @@ class ParticleSet:
     rows beyond are spare (stale; see :meth:`reserve`).
 
     x, y [m] positions; vx, vy [m/s] velocities; rho [kg/m^3] density;
-    m [kg/m] mass per unit depth; ax, ay [m/s^2] and drho [kg/m^3/s] rates;
+    m [kg/m] mass per unit depth (planar), [kg] ring mass (axisymmetric);
+    ax, ay [m/s^2] and drho [kg/m^3/s] rates;
     kind (int8) LIQUID / FARFIELD / WALL; pid (int64) global particle id;
     level (int8) resolution level: 0 spacing dL, 1 spacing 2 dL (scene.geometry).
     Work arrays: vxe, vye, rhoe (predicted full-step velocity and density used

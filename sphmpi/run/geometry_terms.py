@@ -1,0 +1,86 @@
+"""What the scene's geometry (scene.geometry) adds to the planar SPH step and records.
+
+The planar step is the method; the axisymmetric scene changes three things
+(sphmpi.physics.axisymmetric): the pair sums take each particle's mass per radian
+instead of its ring mass, the continuity equation gains the term -rho v_r / r, and the
+integrals over the scene (void volume, liquid mass, kinetic energy) weigh by the ring
+each particle stands for. :class:`PlanarTerms` does nothing of this, so that the planar
+step runs the same code with or without the axisymmetric scene.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sphmpi.config import Config
+from sphmpi.physics.axisymmetric import add_hoop_divergence, masses_per_radian
+from sphmpi.scene.particles import ParticleSet
+
+
+class PlanarTerms:
+    """scene.geometry = "planar": the masses [kg/m] are the pair sums' masses."""
+
+    axisymmetric = False
+
+    def __init__(self, cfg: Config) -> None:
+        #: the full scene's liquid mass and kinetic energy over what the domain holds:
+        #: one factor 2 per mirror plane
+        self.integral_factor = 2 ** len(cfg.mirror_planes)
+
+    def pair_masses(self, ps: ParticleSet) -> np.ndarray:
+        """The masses of the planar pair sums (n_total,): ps.m."""
+        return ps.m
+
+    def add_continuity_terms(self, ps: ParticleSet) -> None:
+        """None: the planar continuity equation is the pair sums'."""
+
+    def void_volume(self, void: np.ndarray) -> float:
+        """NaN: a planar scene has a void area, not a volume."""
+        return math.nan
+
+
+class AxisymmetricTerms(PlanarTerms):
+    """scene.geometry = "axisymmetric": x is the distance r [m] from the axis, ps.m the
+    ring masses [kg]."""
+
+    axisymmetric = True
+
+    def __init__(self, cfg: Config, void_x: np.ndarray, void_cell_area: float) -> None:
+        super().__init__(cfg)
+        # the rings already go round the axis, the mirror plane x = 0; only the plane
+        # y = 0 of the quarter domain halves the scene
+        self.integral_factor = 2 if "y" in cfg.mirror_planes else 1
+        self._mu = np.empty(0)
+        #: volume [m^3] of the ring each void point's cell sweeps, with the plane y = 0's
+        #: half of the scene when it is a mirror
+        self._void_ring_volume = (2.0 * math.pi * np.abs(void_x) * void_cell_area
+                                  * self.integral_factor)
+
+    def pair_masses(self, ps: ParticleSet) -> np.ndarray:
+        """Masses per radian m / (2 pi |x|) [kg/m] of the held particles (a scratch array,
+        valid until the next call)."""
+        n = ps.n_total
+        if len(self._mu) < n:
+            self._mu = np.empty(n + n // 4)
+        masses_per_radian(ps.m, ps.x, n, self._mu)
+        return self._mu[:n]
+
+    def add_continuity_terms(self, ps: ParticleSet) -> None:
+        """-rho v_r / r into the owned particles' density rate, at the pair pass's state
+        (rhoe, vxe)."""
+        add_hoop_divergence(ps.drho, ps.rhoe, ps.vxe, ps.x, ps.n_local)
+
+    def void_volume(self, void: np.ndarray) -> float:
+        """Void volume [m^3] of the whole scene: the rings of the void points' cells
+        (``void``: which points are void)."""
+        return float(self._void_ring_volume[void].sum())
+
+
+def geometry_terms(cfg: Config, void_x: np.ndarray, void_cell_area: float) -> PlanarTerms:
+    """The terms of cfg's scene.geometry (``void_x`` [m], ``void_cell_area`` [m^2]: the
+    void test's points, probes.ProbeGrids)."""
+    if cfg.axisymmetric:
+        return AxisymmetricTerms(cfg, void_x, void_cell_area)
+    return PlanarTerms(cfg)
