@@ -505,8 +505,8 @@ def resolve_fine_radius(cfg: Config) -> float | str:
     """scene.fine_radius with "auto" resolved: AUTO_FINE_RADIUS [R0] if the scene admits
     two levels (sph.wall is not "adami", which takes two levels only when they are asked
     for: validated on fewer scenes, docs/design-notes.md, 'Two resolution levels'; liquid_radius >=
-    AUTO_MIN_LIQUID_RADIUS; a coarse ring at least three coarse
-    kernel supports thick; the planar geometry), else "none". Other values are returned as they are."""
+    AUTO_MIN_LIQUID_RADIUS; a coarse ring at least three coarse kernel supports thick;
+    the planar geometry), else "none". Other values are returned as they are."""
     s = cfg.scene
     if s.fine_radius != "auto":
         return s.fine_radius

@@ -1,0 +1,119 @@
+"""The axisymmetric (r, z) operators near the axis (sphmpi.physics.axisymmetric).
+
+A block of particles on the lattice next to the axis x = r = 0, with their mirror
+images across it (x -> -x, v_r -> -v_r, as parallel.slabs makes them), and the planar
+pair sums (numerics.rates.compute_rates) with the masses per radian: the continuity
+equation with the hoop term must give the 3D divergence of an axisymmetric field, the
+momentum equation the in-plane pressure gradient, both to the lattice's accuracy up to
+the first row next to the axis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from sphmpi.config import ConfigError, load_config
+from sphmpi.numerics.rates import compute_rates, update_eos
+from sphmpi.physics.axisymmetric import add_hoop_divergence, masses_per_radian, ring_masses
+from sphmpi.physics.kernels import WENDLAND_C2, lattice_gradient_factor
+
+DL = 5e-6
+H = 1.3 * DL
+SUPPORT = 2.0 * H
+RHO = 1000.0
+C = 8.0 * (100e-6) ** 2  # point sink: |v| = 8 m/s at 100 um [m^3/s / (4 pi)]
+
+
+def block_with_axis_images(vx, vy, pob2=None):
+    """16 x 24 particles at x = (i + 1/2) dL, y = 100 um + (k + 1/2) dL, their mirror
+    images across x = 0, the half list, and the rates (drho, ax, ay) of the owned ones.
+    ``vx``, ``vy``: callables of (x, y) [m/s]; ``pob2``: of (x, y) [Pa m^6/kg^2] (None:
+    the Tait value of RHO)."""
+    xs = (np.arange(16) + 0.5) * DL
+    ys = 100e-6 + (np.arange(24) + 0.5) * DL
+    gx, gy = np.meshgrid(xs, ys)
+    x0, y0 = gx.ravel(), gy.ravel()
+    n = x0.size
+    x, y = np.r_[x0, -x0], np.r_[y0, y0]
+    u, v = vx(x, y), vy(x, y)
+    rho = np.full(2 * n, RHO)
+    m = ring_masses(rho * DL * DL, x)
+    mu = np.empty(2 * n)
+    masses_per_radian(m, x, 2 * n, mu)
+    p, b2, cs = np.empty(2 * n), np.empty(2 * n), np.empty(2 * n)
+    update_eos(rho, p, b2, cs, 2 * n, RHO, 1484.0, RHO * 1484.0**2 / 7.0, -np.inf)
+    if pob2 is not None:
+        b2 = pob2(x, y)
+    pairs = cKDTree(np.c_[x, y]).query_pairs(SUPPORT + 0.4 * DL, output_type="ndarray")
+    pairs.sort(axis=1)
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    start = np.zeros(2 * n + 1, np.int64)
+    np.add.at(start, pairs[:, 0] + 1, 1)
+    start = np.cumsum(start)
+    ax, ay, drho = np.zeros(2 * n), np.zeros(2 * n), np.zeros(2 * n)
+    compute_rates(x, y, u, v, rho, b2, cs, mu, start, pairs[:, 1].astype(np.uint32), 2 * n,
+                  WENDLAND_C2, H, SUPPORT, 0.1, 0.01, ax, ay, drho,
+                  1.0 / lattice_gradient_factor("wendland_c2", 1.3), 0.0, None, True, True,
+                  None, None, False)
+    planar = drho[:n].copy()
+    add_hoop_divergence(drho, rho, u, x, n)
+    # rows away from the block's edges; every column from the axis on
+    inner = (y0 > 100e-6 + 4 * DL) & (y0 < 100e-6 + 20 * DL) & (x0 < 12 * DL)
+    return x0, y0, u[:n], planar, drho[:n], ax[:n], ay[:n], inner
+
+
+def test_quiescent_liquid_next_to_the_axis_stays_at_rest():
+    zero = lambda x, y: np.zeros_like(x)  # noqa: E731
+    x, _, _, _, drho, ax, ay, inner = block_with_axis_images(zero, zero)
+    scale = 5e6 / (RHO * DL)  # a pressure difference of P_inf over one spacing [m/s^2]
+    assert np.all(drho[inner] == 0.0)
+    assert np.abs(ax[inner]).max() < 1e-9 * scale
+    assert np.abs(ay[inner]).max() < 1e-9 * scale
+    assert np.any(inner & (x < DL))  # the row next to the axis is among them
+
+
+def test_point_sink_flow_is_divergence_free_up_to_the_axis():
+    """v = -C x / |x|^3 (a point sink below the block): incompressible in 3D, while its
+    planar divergence is -v_r / r: the planar rate is +rho v_r / r, and the hoop term
+    must cancel it."""
+    r3 = lambda x, y: np.hypot(x, y) ** 3  # noqa: E731
+    x, _, u, planar, drho, _, _, inner = block_with_axis_images(
+        lambda x, y: -C * x / r3(x, y), lambda x, y: -C * y / r3(x, y))
+    hoop = RHO * u / x  # rho v_r / r
+    for col in range(4):  # the rows next to the axis, one by one
+        sel = inner & np.isclose(x, (col + 0.5) * DL)
+        np.testing.assert_allclose(planar[sel] / hoop[sel], 1.0, atol=0.01)
+        assert np.abs(drho[sel] / hoop[sel]).max() < 0.01
+
+
+def test_pressure_gradient_next_to_the_axis():
+    """P = P_inf - K |x|^-4 (even in r): a = -grad P / rho = -4 K x / (rho |x|^6)."""
+    k = 0.5 * RHO * C**2 * 1e4
+    x, y, _, _, _, ax, ay, inner = block_with_axis_images(
+        lambda x, y: np.zeros_like(x), lambda x, y: np.zeros_like(x),
+        lambda x, y: (5e6 - k / np.hypot(x, y) ** 4) / RHO**2)
+    r6 = np.hypot(x, y) ** 6
+    np.testing.assert_allclose(ax[inner], -4 * k * x[inner] / (RHO * r6[inner]), rtol=0.01)
+    np.testing.assert_allclose(ay[inner], -4 * k * y[inner] / (RHO * r6[inner]), rtol=0.01)
+
+
+@pytest.mark.parametrize("sets, words", [
+    (["scene.symmetry=none"], "scene.symmetry"),
+    (["scene.standoff=1.0", "sph.wall=adami"], "mirror wall"),
+    (["scene.fine_radius=2.0"], "planar only"),
+])
+def test_axisymmetric_scene_rules(sets, words):
+    with pytest.raises(ConfigError, match=words):
+        load_config(None, ["scene.geometry=axisymmetric", *sets])
+
+
+def test_ring_masses_and_masses_per_radian_invert():
+    x = np.array([0.5, 1.5, -2.5]) * DL
+    planar = np.full(3, RHO * DL * DL)
+    m = ring_masses(planar, x)
+    np.testing.assert_allclose(m, 2 * np.pi * np.abs(x) * planar)
+    mu = np.empty(3)
+    masses_per_radian(m, x, 3, mu)
+    np.testing.assert_allclose(mu, planar)
