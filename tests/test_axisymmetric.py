@@ -53,12 +53,16 @@ def block_with_axis_images(vx, vy, pob2=None):
     np.add.at(start, pairs[:, 0] + 1, 1)
     start = np.cumsum(start)
     ax, ay, drho = np.zeros(2 * n), np.zeros(2 * n), np.zeros(2 * n)
-    compute_rates(x, y, u, v, rho, b2, cs, mu, start, pairs[:, 1].astype(np.uint32), 2 * n,
-                  WENDLAND_C2, H, SUPPORT, 0.1, 0.01, ax, ay, drho,
-                  1.0 / lattice_gradient_factor("wendland_c2", 1.3), 0.0, None, True, True,
-                  None, None, False)
+    pair_j = pairs[:, 1].astype(np.uint32)
+    grad_scale = 1.0 / lattice_gradient_factor("wendland_c2", 1.3)
+    compute_rates(x, y, u, v, rho, b2, cs, mu, start, pair_j, 2 * n, WENDLAND_C2, H, SUPPORT,
+                  0.1, 0.01, ax, ay, drho, grad_scale, 0.0, None, True, True, None, None, False)
     planar = drho[:n].copy()
-    add_hoop_divergence(drho, rho, u, x, n)
+    # the owned particles first: the list's rows i >= n (the images) are empty, as the
+    # solver's half list has none for ghosts
+    start[n + 1:] = start[n]
+    add_hoop_divergence(drho, x, y, u, rho, mu, start, pair_j, 2 * n, n, WENDLAND_C2, H,
+                        SUPPORT, grad_scale, np.empty(2 * n))
     # rows away from the block's edges; every column from the axis on
     inner = (y0 > 100e-6 + 4 * DL) & (y0 < 100e-6 + 20 * DL) & (x0 < 12 * DL)
     return x0, y0, u[:n], planar, drho[:n], ax[:n], ay[:n], inner

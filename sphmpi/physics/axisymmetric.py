@@ -35,6 +35,8 @@ import math
 import numpy as np
 from numba import njit
 
+from sphmpi.physics.kernels import kernel_dwdr_over_r_pre, kernel_gradient_constants
+
 
 def ring_masses(mass_per_radian: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Ring masses m = 2 pi r mu [kg] of particles at radius ``r`` [m] with masses per
@@ -53,12 +55,53 @@ def masses_per_radian(ring_mass: np.ndarray, x: np.ndarray, n: int, out: np.ndar
         out[i] = ring_mass[i] * inv_2pi / abs(x[i])
 
 
-@njit(cache=True)
-def add_hoop_divergence(drho: np.ndarray, rho: np.ndarray, vx: np.ndarray, x: np.ndarray,
-                        n: int) -> None:
-    """drho[i] -= rho_i v_r,i / r_i [kg m^-3 s^-1] for the owned particles i < n: the
-    continuity equation's axisymmetric term, added to the planar rate
-    -rho (dv_r/dr + dv_z/dz) of the pair sums (``rho`` [kg/m^3], ``vx`` = v_r [m/s],
-    ``x`` = r [m], all at the state the pair sums saw)."""
-    for i in range(n):
-        drho[i] -= rho[i] * vx[i] / x[i]
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def add_hoop_divergence(drho: np.ndarray, x: np.ndarray, y: np.ndarray, vx: np.ndarray,
+                        rho: np.ndarray, mass_per_radian: np.ndarray, pair_start: np.ndarray,
+                        pair_j: np.ndarray, n_total: int, n_local: int, kernel_code: int,
+                        h: float, support: float, grad_scale: float,
+                        hoop: np.ndarray) -> None:
+    """drho[i] -= rho_i <v_r / r>_i [kg m^-3 s^-1] for the owned particles i < n_local:
+    the continuity equation's axisymmetric term, added to the planar rate
+    -rho (dv_r/dr + dv_z/dz) of the pair sums.
+
+    The 3D divergence is (1/r) d(r v_r)/dr + dv_z/dz; with the SPH gradient of r v_r,
+
+        (1/r_i) sum_j V_j (r_j v_r,j - r_i v_r,i) dW_ij/dr_i
+            = sum_j V_j (v_r,j - v_r,i) dW_ij/dr_i + <v_r / r>_i,
+        <v_r / r>_i = (1/r_i) sum_j V_j (r_j - r_i) v_r,j dW_ij/dr_i,
+
+    V_j = mu_j / rho_j the particle's area [m^2]. The first sum is the planar rate's;
+    the second is a kernel average of v_r,j with the weights V_j (r_j - r_i) dW_ij/dr_i
+    >= 0, whose sum is 1 on the lattice with the lattice gradient correction
+    (``grad_scale``): it equals v_r / r for v_r linear in r, and near the axis, where
+    r v_r is even across it, the mirror images complete it. Averaged over the support
+    as the planar rate is, it does not answer to the particle-scale noise of v_r that
+    the particle's own v_r / r would amplify by 1 / r next to the axis.
+    ``hoop`` is a scratch (>= n_total,) [1/s]; the half list is that of the pair
+    passes (numerics.neighbours), over the same state (x, y, vx = vxe, rho = rhoe).
+    """
+    for i in range(n_total):
+        hoop[i] = 0.0
+    s2 = support * support
+    inv_h, cf = kernel_gradient_constants(kernel_code, h)
+    cf *= grad_scale
+    for i in range(n_total):
+        xi = x[i]
+        yi = y[i]
+        wi = mass_per_radian[i] / rho[i] * vx[i]
+        acc = 0.0
+        for k in range(np.uint64(pair_start[i]), np.uint64(pair_start[i + 1])):
+            j = pair_j[k]
+            dx = xi - x[j]
+            dy = yi - y[j]
+            r2 = dx * dx + dy * dy
+            if r2 >= s2:
+                continue
+            # (r_j - r_i) dW_ij/dr_i = -dx^2 (dW/dr)/r, the same for (i, j) and (j, i)
+            w = -dx * dx * kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_h, cf)
+            acc += w * mass_per_radian[j] / rho[j] * vx[j]
+            hoop[j] += w * wi
+        hoop[i] += acc
+    for i in range(n_local):
+        drho[i] -= rho[i] * hoop[i] / x[i]

@@ -16,6 +16,8 @@ import numpy as np
 
 from sphmpi.config import Config
 from sphmpi.physics.axisymmetric import add_hoop_divergence, masses_per_radian
+from sphmpi.numerics.neighbours import NeighbourList
+from sphmpi.scene.geometry import SceneGeometry
 from sphmpi.scene.particles import ParticleSet
 
 
@@ -33,7 +35,8 @@ class PlanarTerms:
         """The masses of the planar pair sums (n_total,): ps.m."""
         return ps.m
 
-    def add_continuity_terms(self, ps: ParticleSet) -> None:
+    def add_continuity_terms(self, ps: ParticleSet, nlist: NeighbourList,
+                             geo: SceneGeometry) -> None:
         """None: the planar continuity equation is the pair sums'."""
 
     def void_volume(self, void: np.ndarray) -> float:
@@ -53,6 +56,7 @@ class AxisymmetricTerms(PlanarTerms):
         # y = 0 of the quarter domain halves the scene
         self.integral_factor = 2 if "y" in cfg.mirror_planes else 1
         self._mu = np.empty(0)
+        self._hoop = np.empty(0)
         #: volume [m^3] of the ring each void point's cell sweeps, with the plane y = 0's
         #: half of the scene when it is a mirror
         self._void_ring_volume = (2.0 * math.pi * np.abs(void_x) * void_cell_area
@@ -67,10 +71,16 @@ class AxisymmetricTerms(PlanarTerms):
         masses_per_radian(ps.m, ps.x, n, self._mu)
         return self._mu[:n]
 
-    def add_continuity_terms(self, ps: ParticleSet) -> None:
-        """-rho v_r / r into the owned particles' density rate, at the pair pass's state
-        (rhoe, vxe)."""
-        add_hoop_divergence(ps.drho, ps.rhoe, ps.vxe, ps.x, ps.n_local)
+    def add_continuity_terms(self, ps: ParticleSet, nlist: NeighbourList,
+                             geo: SceneGeometry) -> None:
+        """-rho <v_r / r> into the owned particles' density rate, at the pair pass's
+        state (x, y, vxe, rhoe) and over its Verlet list ``nlist``."""
+        n = ps.n_total
+        if len(self._hoop) < n:
+            self._hoop = np.empty(n + n // 4)
+        add_hoop_divergence(ps.drho, ps.x, ps.y, ps.vxe, ps.rhoe, self._mu, nlist.pair_start,
+                            nlist.pair_j, n, ps.n_local, geo.kernel_code, geo.h, geo.support,
+                            geo.grad_scale, self._hoop)
 
     def void_volume(self, void: np.ndarray) -> float:
         """Void volume [m^3] of the whole scene: the rings of the void points' cells

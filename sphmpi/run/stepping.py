@@ -202,7 +202,7 @@ class Stepper:
                       self._class_constants, skip_skin)
         tuner.record((wallclock.perf_counter() - t0) / max(self.nlist.n_pairs, 1))
         if continuity:
-            self.recorder.terms.add_continuity_terms(ps)
+            self.recorder.terms.add_continuity_terms(ps, self.nlist, geo)
 
     def _evaluate_rates(self) -> None:
         """EOS (and the Adami wall), then the momentum equation, and with the predictor
