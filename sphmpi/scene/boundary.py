@@ -42,15 +42,15 @@ def _sink_field(x: float, y: float, image_y: float, has_image: bool,
                 spherical: bool = False) -> tuple[float, float]:
     """g(x) of the line sink (planar) or point sink (``spherical``) and its image."""
     r2 = x * x + y * y
-    w = 1.0 / (r2 * math.sqrt(r2)) if spherical else 1.0 / r2
-    gx = x * w
-    gy = y * w
+    d = r2 * math.sqrt(r2) if spherical else r2
+    gx = x / d
+    gy = y / d
     if has_image:
         yi = y - image_y
         ri2 = x * x + yi * yi
-        wi = 1.0 / (ri2 * math.sqrt(ri2)) if spherical else 1.0 / ri2
-        gx += x * wi
-        gy += yi * wi
+        di = ri2 * math.sqrt(ri2) if spherical else ri2
+        gx += x / di
+        gy += yi / di
     s = -1.0 / (4.0 * math.pi) if spherical else -1.0 / (2.0 * math.pi)
     return s * gx, s * gy
 
