@@ -121,3 +121,38 @@ def test_ring_masses_and_masses_per_radian_invert():
     mu = np.empty(3)
     masses_per_radian(m, x, 3, mu)
     np.testing.assert_allclose(mu, planar)
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
+    """The free spherical collapse at R0/dL 20 over its first 0.8 us on 1 and 2 ranks."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import xarray as xr
+
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    sets = ["scene.geometry=axisymmetric", "scene.standoff=none", "scene.resolution=20",
+            "time.t_end=8e-7"]
+    for n in (1, 2):
+        cmd = [str(mpiexec), "-n", str(n), sys.executable, "-m", "sphmpi.cli", "run",
+               "--out", str(tmp_path / f"n{n}")]
+        for s in sets:
+            cmd += ["--set", s]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+    a = xr.open_dataset(tmp_path / "n1" / "timeseries.nc")
+    b = xr.open_dataset(tmp_path / "n2" / "timeseries.nc")
+    assert a.sizes["time"] == b.sizes["time"] >= 20
+    for name in ("equivalent_radius", "kinetic_energy", "max_speed", "min_density",
+                 "max_density", "liquid_mass"):
+        x, y = a[name].values, b[name].values
+        assert np.max(np.abs(x - y)) <= 1e-8 * np.max(np.abs(x)), name
+    # the ring masses add up to the liquid's density times the shell's volume,
+    # 4/3 pi (R_S^3 - R0^3) with R_S = 5 R0: the whole sphere, not a mass per depth
+    from sphmpi.physics.eos import tait_density
+    shell = 4.0 / 3.0 * np.pi * ((5 * 100e-6) ** 3 - (100e-6) ** 3)
+    expected = float(tait_density(5e6, 1000.0, 1484.0)) * shell
+    assert a["liquid_mass"].values[0] == pytest.approx(expected, rel=0.02)
