@@ -156,3 +156,25 @@ def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
     shell = 4.0 / 3.0 * np.pi * ((5 * 100e-6) ** 3 - (100e-6) ** 3)
     expected = float(tait_density(5e6, 1000.0, 1484.0)) * shell
     assert a["liquid_mass"].values[0] == pytest.approx(expected, rel=0.02)
+
+
+def test_wall_force_of_a_uniform_excess_is_the_disc_area_times_it():
+    """The wall line from the axis out to R, staggered at (k + 1/2) dr: an excess dp
+    over every point pushes on the wall disc with F = dp pi R^2 [N] (midpoint rule,
+    exact for the annuli)."""
+    from sphmpi.diagnostics.wall_load import WallLoad
+
+    dr, n, dp, p_inf = 2.5e-6, 120, 3e6, 5e6
+    radii = (np.arange(n) + 0.5) * dr
+    load = WallLoad(p_inf, 0.1, dr, True, n, annulus_radii=radii)
+    load.add(0.0, p_inf, np.full(n, p_inf + dp))
+    assert load.last_force == pytest.approx(dp * np.pi * (n * dr) ** 2, rel=1e-12)
+
+
+def test_probe_mean_weighs_the_points_by_their_rings():
+    from sphmpi.diagnostics.probes import mean_probe_pressure
+
+    wsum = np.ones((1, 2))
+    pw = np.array([[1.0, 3.0]])  # Shepard pressures 1 and 3 Pa at r = 1 and 3
+    assert mean_probe_pressure(wsum, pw)[0] == pytest.approx(2.0)
+    assert mean_probe_pressure(wsum, pw, np.array([1.0, 3.0]))[0] == pytest.approx(2.5)

@@ -385,13 +385,19 @@ def shepard_pressure(wsum_liquid: np.ndarray, pw_liquid: np.ndarray) -> np.ndarr
     return np.where(wet, pw_liquid / np.where(wet, wsum_liquid, 1.0), 0.0)
 
 
-def mean_probe_pressure(wsum_liquid: np.ndarray, pw_liquid: np.ndarray) -> np.ndarray:
+def mean_probe_pressure(wsum_liquid: np.ndarray, pw_liquid: np.ndarray,
+                        weights: np.ndarray | None = None) -> np.ndarray:
     """Mean over the probe points (the last axis) of the Shepard liquid pressure
     [Pa], 0 where void: shape (...) of the inputs' (..., n_points), e.g. one value
-    per buffered sample (NaN without probe points)."""
+    per buffered sample (NaN without probe points). ``weights`` (n_points,): the
+    points' shares of the probe's volume (the axisymmetric scene: their distances from
+    the axis, as the rings they stand for); None: equal shares."""
     if wsum_liquid.shape[-1] == 0:
         return np.full(wsum_liquid.shape[:-1], np.nan)
-    return shepard_pressure(wsum_liquid, pw_liquid).mean(axis=-1)
+    p = shepard_pressure(wsum_liquid, pw_liquid)
+    if weights is None:
+        return p.mean(axis=-1)
+    return p @ weights / weights.sum()
 
 
 @njit(cache=True)

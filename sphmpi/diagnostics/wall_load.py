@@ -23,6 +23,10 @@ line (``diagnostics.probes``). :class:`WallLoad` folds them, in time order, into
 
 Without a wall the probe sits at the cavity centre and the line on the plane
 y = 0 through it: by symmetry the loads a wall at gamma = 0 feels.
+
+In the axisymmetric scene (scene.geometry) the line runs from the axis outward, each
+point standing for the annulus of its cell, and the force is the wall's [N]:
+F(t) = integral of (p(r, t) - P_inf) 2 pi r dr.
 """
 
 from __future__ import annotations
@@ -38,14 +42,20 @@ class WallLoad:
 
     p_inf [Pa]: the driving pressure; decay_fraction [1]: time.decay_fraction;
     line_cell [m]: the wall line's point spacing; line_mirrored: the line holds the
-    x > 0 half of a symmetric scene (the force counts it twice); n_line: its points.
+    x > 0 half of a symmetric scene (the force counts it twice); n_line: its points;
+    ``annulus_radii`` [m] (axisymmetric scene): the points' distances from the axis,
+    whose annuli weigh the force (None: the planar line).
     """
 
     def __init__(self, p_inf: float, decay_fraction: float, line_cell: float,
-                 line_mirrored: bool, n_line: int) -> None:
+                 line_mirrored: bool, n_line: int,
+                 annulus_radii: np.ndarray | None = None) -> None:
         self.p_inf, self.decay_fraction = p_inf, decay_fraction
-        #: [m] the length of line each point stands for in the force integral
+        #: [m] the length of line each point stands for in the force integral (planar)
         self.force_weight = line_cell * (2.0 if line_mirrored else 1.0)
+        #: [m^2] the annulus area 2 pi r dr each point stands for (axisymmetric; else None)
+        self.annulus_areas = (None if annulus_radii is None
+                              else 2.0 * np.pi * np.abs(annulus_radii) * line_cell)
         self.peak_pressure, self.peak_pressure_time = -math.inf, math.nan
         self.last_loud_time = math.nan
         self.impulse = 0.0
@@ -65,7 +75,10 @@ class WallLoad:
             self.peak_pressure, self.peak_pressure_time = probe, time
         if probe - p_inf >= self.decay_fraction * (self.peak_pressure - p_inf):
             self.last_loud_time = time
-        force = self.force_weight * float(np.sum(line - p_inf))
+        if self.annulus_areas is None:
+            force = self.force_weight * float(np.sum(line - p_inf))
+        else:
+            force = float(np.dot(self.annulus_areas, line - p_inf))
         if force > self.peak_force:
             self.peak_force, self.peak_force_time = force, time
         np.maximum(self.peak_profile, line, out=self.peak_profile)

@@ -82,8 +82,12 @@ class Recorder:
         self.probe_times: list[float] = []
         self.probe_buffer = np.zeros((cfg.output.every, 2, g.n_samples))
         self._n_probe = len(g.probe_x)
+        axisymmetric = cfg.axisymmetric
         self.wall_load = WallLoad(cfg.scene.p_inf, cfg.time.decay_fraction, g.line_spacing,
-                                  "x" in cfg.mirror_planes, len(g.line_x))
+                                  "x" in cfg.mirror_planes, len(g.line_x),
+                                  g.line_x if axisymmetric else None)
+        #: the probe points' shares of the probe (None: equal; axisymmetric: their radii)
+        self._probe_weights = np.abs(g.probe_x) if axisymmetric else None
         # reported quantities are those of the full scene
         self.symmetry_factor = 2 ** len(cfg.mirror_planes)
         #: what scene.geometry adds: the pair sums' masses, the void volume, the factor
@@ -132,7 +136,8 @@ class Recorder:
         self.timers.mark()
         samples = self.domain.sum(self.probe_buffer[:k])  # (k, 2, n_probe + n_line)
         npr = self._n_probe
-        probe = mean_probe_pressure(samples[:, 0, :npr], samples[:, 1, :npr]).tolist()
+        probe = mean_probe_pressure(samples[:, 0, :npr], samples[:, 1, :npr],
+                                    self._probe_weights).tolist()
         line = shepard_pressure(samples[:, 0, npr:], samples[:, 1, npr:])
         for i, time in enumerate(self.probe_times):
             self.wall_load.add(time, probe[i], line[i])
