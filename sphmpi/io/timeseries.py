@@ -52,6 +52,25 @@ VARIABLES: dict[str, tuple[str, str]] = {
     "dt": ("s", "time step size"),
 }
 
+#: the variables whose units or meaning the axisymmetric scene (scene.geometry) changes:
+#: its particles are rings, so its integrals are the sphere's
+AXISYMMETRIC_VARIABLES: dict[str, tuple[str, str]] = {
+    "void_area": ("m2", "void area of the cavity's meridional section (fluid fraction < 0.5)"),
+    "equivalent_radius": ("m", "equivalent spherical cavity radius R0*(V/V0)^(1/3)"),
+    "wall_force": ("N", "force on the wall in excess of P_inf, integral of "
+                        "(p - P_inf) 2 pi r dr"),
+    "liquid_mass": ("kg", "liquid mass"),
+    "kinetic_energy": ("J", "liquid kinetic energy"),
+}
+
+
+def variables_of(config: Mapping[str, Mapping[str, Any]]) -> dict[str, tuple[str, str]]:
+    """:data:`VARIABLES` as the run of ``config`` (section -> key -> value) writes them."""
+    if config.get("scene", {}).get("geometry") == "axisymmetric":
+        return {**VARIABLES, **AXISYMMETRIC_VARIABLES}
+    return VARIABLES
+
+
 #: name -> (dimensions, units, long_name) of the wall line's variables
 WALL_LINE_VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
     "x": (("x",), "m", "position along the wall from under the cavity centre"),
@@ -231,6 +250,7 @@ def write_timeseries(path: str | os.PathLike[str], series: Mapping[str, np.ndarr
     if "time" not in series:
         raise KeyError("time series needs a 'time' variable [s] as its coordinate")
 
+    table = variables_of(config)
     time = np.asarray(series["time"], dtype=np.float64)
     if time.ndim != 1:
         raise ValueError(f"'time' must be 1-D, got shape {time.shape}")
@@ -246,7 +266,7 @@ def write_timeseries(path: str | os.PathLike[str], series: Mapping[str, np.ndarr
                              f"expected {time.shape} like 'time'")
         if arr.dtype == bool:
             arr = arr.astype(np.int8)
-        units, long_name = VARIABLES[name]
+        units, long_name = table[name]
         variables[name] = (arr, {"units": units, "long_name": long_name})
     variables["time"] = (time, {**variables["time"][1], "axis": "T"})
 
