@@ -264,9 +264,11 @@ def cmd_validate(args: argparse.Namespace, log: Any) -> int:
         return _report(summary, log)
     s = cfg.scene
     series = sim.series_arrays()
+    geometry = "spherical" if cfg.axisymmetric else "planar"
     errors = symmetric_collapse_errors(s.cavity_radius, s.p_inf, cfg.sph.rho0,
                                        sim.geo.liquid_radius, summary["collapse_time"],
-                                       series["time"], series["equivalent_radius"])
+                                       series["time"], series["equivalent_radius"],
+                                       geometry=geometry)
     t_rp, tc_err = errors["rayleigh_plesset_collapse_time"], errors["collapse_time_relative_error"]
     rms = errors["radius_rms_error"]
     result = {"collapse_time": summary["collapse_time"], **errors,
@@ -275,8 +277,9 @@ def cmd_validate(args: argparse.Namespace, log: Any) -> int:
               "liquid_radius": s.liquid_radius, "wall_seconds": summary["wall_seconds"]}
     if MPI.COMM_WORLD.Get_rank() == 0:
         write_summary(Path(cfg.output.dir) / "validation.json", result)
+    equation = "the spherical equation" if cfg.axisymmetric else "Eq 6"
     log.info(f"validate: t_c = {summary['collapse_time'] * 1e6:.4f} us, Rayleigh-Plesset "
-             f"(Eq 6, r_inf = {s.liquid_radius} R0) {t_rp * 1e6:.4f} us: relative "
+             f"({equation}, r_inf = {s.liquid_radius} R0) {t_rp * 1e6:.4f} us: relative "
              f"error {100 * tc_err:+.2f}%; RMS error of R_eq/R0 over t < t_c: {rms:.4f}")
     return EXIT_OK
 

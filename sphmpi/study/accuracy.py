@@ -196,7 +196,9 @@ def symmetric_errors_of_run(case_dir: Path, config: Any) -> dict[str, float]:
         r_eq = np.asarray(ds["equivalent_radius"].values, dtype=float)
     s = config.scene
     errors = symmetric_collapse_errors(s.cavity_radius, s.p_inf, config.sph.rho0,
-                                       s.liquid_radius * s.cavity_radius, tc, t, r_eq)
+                                       s.liquid_radius * s.cavity_radius, tc, t, r_eq,
+                                       geometry="spherical" if config.axisymmetric
+                                       else "planar")
     return {"collapse_time": tc, **errors}
 
 
