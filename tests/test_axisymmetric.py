@@ -178,3 +178,27 @@ def test_probe_mean_weighs_the_points_by_their_rings():
     pw = np.array([[1.0, 3.0]])  # Shepard pressures 1 and 3 Pa at r = 1 and 3
     assert mean_probe_pressure(wsum, pw)[0] == pytest.approx(2.0)
     assert mean_probe_pressure(wsum, pw, np.array([1.0, 3.0]))[0] == pytest.approx(2.5)
+
+
+def test_campaign_cube_carries_the_spheres_units(tmp_path):
+    """A one-case axisymmetric campaign (and its no-wall reference) at R0/dL 10: the cube
+    writes the wall force in N and the spherical reference time."""
+    import subprocess
+    import sys
+
+    import xarray as xr
+
+    toml = tmp_path / "axi.toml"
+    toml.write_text('[campaign]\nname = "axi"\ndescription = "units"\nranks = 1\n'
+                    "standoff = [1.0]\np_inf = [5e6]\nresolution = [10]\n\n"
+                    '[scene]\ngeometry = "axisymmetric"\n\n[time]\nt_end = 3e-7\n')
+    r = subprocess.run([sys.executable, "-m", "sphmpi.cli", "campaign", "run", str(toml),
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    ds = xr.open_dataset(tmp_path / "out" / "cube.nc")
+    assert ds["peak_wall_force"].attrs["units"] == "N"
+    assert ds["wall_force"].attrs["units"] == "N"
+    assert ds["peak_wall_force_reference"].attrs["units"] == "N"
+    assert "spherical" in ds["rayleigh_plesset_collapse_time"].attrs["long_name"]
+    assert "spherical" in ds["equivalent_radius_ratio"].attrs["long_name"]

@@ -176,6 +176,39 @@ _SCALAR_LONG_NAMES: dict[str, str] = {
 _SCALARS: dict[str, tuple[str, str]] = {
     name: ({"core_seconds": "s", "particle_steps": "1"}.get(name) or SUMMARY_UNITS[name], long)
     for name, long in _SCALAR_LONG_NAMES.items()}
+# what the axisymmetric scene (scene.geometry) changes in _SCALARS and _HISTORIES: its
+# particles are rings, its force is the wall's and its reference the spherical equation
+_AXISYMMETRIC_SCALARS: dict[str, tuple[str, str]] = {
+    "peak_wall_force": ("N", "peak over time of the force on the wall: integral of "
+                             "(p - P_inf) 2 pi r dr over the wall"),
+    "rayleigh_plesset_collapse_time": ("s", "spherical Rayleigh-Plesset collapse time "
+                                            "(r_inf = R_S) to R = 0.1 R0"),
+}
+_AXISYMMETRIC_HISTORIES: dict[str, tuple[str, str, str]] = {
+    "wall_force": ("wall_force", "N", "force on the wall in excess of P_inf, integral of "
+                                      "(p - P_inf) 2 pi r dr over the wall"),
+    "equivalent_radius": ("equivalent_radius_ratio", "1",
+                          "equivalent spherical cavity radius over the initial radius, "
+                          "(V/V0)^(1/3)"),
+}
+
+
+_AXISYMMETRIC_REFERENCE_LONG: dict[str, str] = {
+    "peak_wall_force": "peak force on the plane y = 0 through the cavity centre: integral "
+                       "of (p - P_inf) 2 pi r dr (no wall)",
+}
+
+
+def _tables(campaign: Campaign) -> tuple[dict, dict, dict]:
+    """(_SCALARS, _HISTORIES, _REFERENCE_LONG) as the campaign's scene geometry writes
+    them."""
+    if campaign.cases and campaign.cases[0].config.axisymmetric:
+        return ({**_SCALARS, **_AXISYMMETRIC_SCALARS},
+                {**_HISTORIES, **_AXISYMMETRIC_HISTORIES},
+                {**_REFERENCE_LONG, **_AXISYMMETRIC_REFERENCE_LONG})
+    return _SCALARS, _HISTORIES, _REFERENCE_LONG
+
+
 # reference-case long_names where the meaning differs (no wall: the probe is at the centre)
 _REFERENCE_LONG: dict[str, str] = {
     "collapse_time": "no-wall collapse time t_inf: first time the void area is <= 1% of its "
@@ -488,20 +521,21 @@ def _histories_on_axis(table: _CaseTable, axis: np.ndarray
 def _scalar_variables(campaign: Campaign, table: _CaseTable) -> dict[str, xr.Variable]:
     """The summary scalars of ``_SCALARS`` and, with three or more resolutions, their GCI."""
     data: dict[str, xr.Variable] = {}
-    for key, (units, long_name) in _SCALARS.items():
+    scalars, _, reference_long = _tables(campaign)
+    for key, (units, long_name) in scalars.items():
         data[key] = xr.Variable(_WALL_DIMS, table.wall[key], _attrs(units, long_name))
         data[f"{key}_reference"] = xr.Variable(
             _REFERENCE_DIMS, table.ref[key],
-            _attrs(units, _REFERENCE_LONG.get(key, long_name + " (no wall)")))
+            _attrs(units, reference_long.get(key, long_name + " (no wall)")))
     if len(campaign.resolutions) >= 3:
         res = list(campaign.resolutions)
         for key in _CONVERGENCE_MEASURES:
-            units, long_name = _SCALARS[key]
+            units, long_name = scalars[key]
             data.update(_uncertainty_variables(key, table.wall[key], res, _WALL_DIMS[:-1],
                                                units, long_name))
             data.update(_uncertainty_variables(
                 f"{key}_reference", table.ref[key], res, _REFERENCE_DIMS[:-1], units,
-                _REFERENCE_LONG.get(key, long_name + " (no wall)")))
+                reference_long.get(key, long_name + " (no wall)")))
     return data
 
 
@@ -542,12 +576,13 @@ def _text_variables(table: _CaseTable) -> dict[str, xr.Variable]:
     return data
 
 
-def _history_variables(table: _CaseTable, axis: np.ndarray) -> dict[str, xr.Variable]:
+def _history_variables(campaign: Campaign, table: _CaseTable,
+                       axis: np.ndarray) -> dict[str, xr.Variable]:
     """The histories against t/t_inf (``time``) and the wall profiles against x/R0 (``x``)."""
     hist_wall, hist_ref = _histories_on_axis(table, axis)
     prof_wall, prof_ref = _profiles_on_grid(table)
     data: dict[str, xr.Variable] = {}
-    for name, (cube_name, units, long_name) in _HISTORIES.items():
+    for name, (cube_name, units, long_name) in _tables(campaign)[1].items():
         data[cube_name] = xr.Variable((*_WALL_DIMS, "time"), hist_wall[name],
                                       _attrs(units, long_name + ", against t/t_inf"))
         data[f"{cube_name}_reference"] = xr.Variable(
@@ -643,7 +678,7 @@ def build_cube(campaign: Campaign, directory: Path, n_time: int = N_TIME) -> xr.
     table = _gather_cases(campaign, directory)
     axis = _normalised_time_axis(table, n_time)
     data = {**_scalar_variables(campaign, table), **_ratio_variables(campaign, table),
-            **_text_variables(table), **_history_variables(table, axis)}
+            **_text_variables(table), **_history_variables(campaign, table, axis)}
     return xr.Dataset(data, coords=_coordinates(campaign, axis),
                       attrs=_global_attributes(campaign, directory, table))
 
