@@ -32,7 +32,7 @@ import numpy as np
 from mpi4py import MPI
 
 from sphmpi.config import Config
-from sphmpi.diagnostics.collapse import collapse_time
+from sphmpi.diagnostics.collapse import series_collapse_time
 from sphmpi.diagnostics.probes import ProbeGrids
 from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time
 from sphmpi.diagnostics.wall_load import WallLoad
@@ -122,6 +122,7 @@ class Simulation:
         """Continue from the checkpoint ``ck`` (checkpointing.restore_checkpoint gave
         ``restored``): the wall-load measures, and the particles' list (Stepper.resume)."""
         self.n_particles, self.n_liquid = restored.counts
+        self.state.collapse_time = series_collapse_time(self.state.series, self.cfg.axisymmetric)
         self.wall_load.restore(ck.state, ck.series)
         self.stepper.resume(restored.ps, restored.same_layout)
 
@@ -342,11 +343,13 @@ class Simulation:
             self.timers.mark()
             self.record()
             self.timers.lap("diagnostics")
-        tc = collapse_time(st.series["time"], st.series["void_area"])
+        tc = series_collapse_time(st.series, self.cfg.axisymmetric)
         st.status = "done"
         if not math.isfinite(tc) and self.cfg.time.t_end == "auto":
             st.status = "no_collapse"
-            st.message = ("no collapse: the void area did not fall to 1% of its initial "
+            void = "volume did not fall to 0.1%" if self.cfg.axisymmetric else \
+                "area did not fall to 1%"
+            st.message = (f"no collapse: the void {void} of its initial "
                           f"value within t = {st.time:.3e} s ("
                           f"{self.cfg.time.max_time_factor} x the Rayleigh-Plesset time)")
         elif not math.isfinite(tc):

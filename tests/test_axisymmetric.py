@@ -16,7 +16,8 @@ from scipy.spatial import cKDTree
 
 from sphmpi.config import ConfigError, load_config
 from sphmpi.numerics.rates import compute_rates, update_eos
-from sphmpi.physics.axisymmetric import add_hoop_divergence, masses_per_radian, ring_masses
+from sphmpi.physics.axisymmetric import (AXIS_BLEND, AXIS_MIN_RADIUS, add_hoop_divergence,
+                                         masses_per_radian, promote_diluted, ring_masses)
 from sphmpi.physics.kernels import WENDLAND_C2, lattice_gradient_factor
 
 DL = 5e-6
@@ -41,7 +42,7 @@ def block_with_axis_images(vx, vy, pob2=None):
     rho = np.full(2 * n, RHO)
     m = ring_masses(rho * DL * DL, x)
     mu = np.empty(2 * n)
-    masses_per_radian(m, x, 2 * n, mu)
+    masses_per_radian(m, x, 2 * n, mu, AXIS_MIN_RADIUS * DL)
     p, b2, cs = np.empty(2 * n), np.empty(2 * n), np.empty(2 * n)
     update_eos(rho, p, b2, cs, 2 * n, RHO, 1484.0, RHO * 1484.0**2 / 7.0, -np.inf)
     if pob2 is not None:
@@ -62,7 +63,7 @@ def block_with_axis_images(vx, vy, pob2=None):
     # solver's half list has none for ghosts
     start[n + 1:] = start[n]
     add_hoop_divergence(drho, x, y, u, rho, mu, start, pair_j, 2 * n, n, WENDLAND_C2, H,
-                        SUPPORT, grad_scale, np.empty(2 * n))
+                        SUPPORT, grad_scale, AXIS_BLEND * H, np.empty(2 * n), np.empty(2 * n))
     # rows away from the block's edges; every column from the axis on
     inner = (y0 > 100e-6 + 4 * DL) & (y0 < 100e-6 + 20 * DL) & (x0 < 12 * DL)
     return x0, y0, u[:n], planar, drho[:n], ax[:n], ay[:n], inner
@@ -202,3 +203,47 @@ def test_campaign_cube_carries_the_spheres_units(tmp_path):
     assert ds["peak_wall_force_reference"].attrs["units"] == "N"
     assert "spherical" in ds["rayleigh_plesset_collapse_time"].attrs["long_name"]
     assert "spherical" in ds["equivalent_radius_ratio"].attrs["long_name"]
+
+
+def _linear_stretch(a):
+    """v_r = a r, v_z = -2 a (z - 100 um): divergence-free in 3D ((1/r) d(r v_r)/dr = 2a)."""
+    return (lambda x, y: a * x), (lambda x, y: -2.0 * a * (y - 100e-6))
+
+
+def test_uniform_stretch_is_divergence_free_up_to_the_axis():
+    """v_r linear in r: the blend of v_r / r into dv_r/dr next to the axis gives v_r / r."""
+    a = 1e5  # [1/s]
+    x, _, _, _, drho, _, _, inner = block_with_axis_images(*_linear_stretch(a))
+    assert np.abs(drho[inner]).max() < 0.01 * RHO * a
+    assert np.any(inner & (x < AXIS_BLEND * H))  # the blended rows are among them
+
+
+def test_diluted_liquid_takes_the_coarse_level():
+    mu = np.array([1.0, 1.6, 1.6, 2.0, 1.2])  # [kg/m]; with rho = 1: areas [m^2]
+    rho = np.ones(5)
+    kind = np.array([0, 0, 2, 0, 0], np.int8)  # LIQUID, LIQUID, WALL, LIQUID, LIQUID
+    level = np.array([0, 0, 0, 1, 0], np.int8)
+    assert promote_diluted(mu, rho, kind, level, 5, 1.5) == 1
+    assert level.tolist() == [0, 1, 0, 1, 0]  # liquid past the limit; a level stays
+
+
+def test_free_spherical_collapse_follows_rayleigh_plesset(tmp_path):
+    """R0/dL 40, 5 MPa, R_S = 5 R0: the collapse completes, its t_c within 1.5% of the
+    spherical Rayleigh-Plesset equation at R_S and R_eq(t) within 1% R0 of it to 0.2 R0."""
+    from sphmpi.diagnostics.rayleigh_plesset import solve_rayleigh_plesset
+    from sphmpi.solver import Simulation
+
+    cfg = load_config(None, ["scene.geometry=axisymmetric", "scene.standoff=none",
+                             "scene.resolution=40", f"output.dir={tmp_path}"])
+    sim = Simulation(cfg)
+    summary = sim.run()
+    assert summary["status"] == "done", summary["message"]
+    r0 = cfg.scene.cavity_radius
+    sol = solve_rayleigh_plesset(r0, cfg.scene.p_inf, cfg.sph.rho0, sim.geo.liquid_radius,
+                                 geometry="spherical")
+    assert summary["collapse_time"] == pytest.approx(sol.collapse_time, rel=0.015)
+    series = sim.series_arrays()
+    t, r_eq = series["time"], series["equivalent_radius"]
+    ref = sol.radius_at(np.minimum(t, sol.collapse_time))
+    upto = (t < sol.collapse_time) & (ref >= 0.2 * r0)
+    assert np.sqrt(np.mean(((r_eq[upto] - ref[upto]) / r0) ** 2)) < 0.01

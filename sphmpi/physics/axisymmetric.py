@@ -26,6 +26,26 @@ start at r >= dL / 2.
 The planar pair forces are equal and opposite for the masses per radian, not for the
 ring masses, so the axial momentum of the rings is conserved only up to the SPH
 truncation error, O(h / r) near the axis; the mass is conserved exactly.
+
+Two things of the (r, z) plane have no planar counterpart, and both grow where a
+spherical collapse ends:
+
+- A liquid ring's area A = mu / rho in the plane grows as the ring moves towards the
+  centre (its volume 2 pi r A is conserved, and r shrinks with the distance s from the
+  centre: A ~ 1/s), so the particles thin out in the plane and a fixed h loses its
+  neighbours: at R_eq = 0.34 R0 the rings on the cavity's surface have A ~ 3 dL^2
+  and gaps of 2.7 dL open along the axis, wider than the support. A particle whose
+  area exceeds ``DILUTED_AREA`` dL^2 therefore takes the second resolution level
+  (twice h in its own pairs, 1.5 h with a fine partner; physics.kernels.PAIR_CLASS_SCALE),
+  decided at each list build (:func:`promote_diluted`): the level-dependent smoothing
+  length of axisymmetric SPH (Garcia-Senz et al. 2009 adapt h to the particle's area)
+  in the two steps the pair loops already have.
+- A particle that drifts to r -> 0 (the jet on the axis pulls the liquid in) would
+  carry mu ~ 1/r and the hoop term ~ 1/r: the planar weight of the particles nearer
+  than ``AXIS_MIN_RADIUS`` dL to the axis is that of one at that distance
+  (:func:`masses_per_radian`), and within ``AXIS_BLEND`` h of the axis the hoop term's
+  v_r / r gives way to dv_r/dr, its limit on the axis, where v_r is odd
+  (:func:`add_hoop_divergence`).
 """
 
 from __future__ import annotations
@@ -36,6 +56,17 @@ import numpy as np
 from numba import njit
 
 from sphmpi.physics.kernels import kernel_dwdr_over_r_pre, kernel_gradient_constants
+from sphmpi.scene.particles import LIQUID
+
+#: area A = mu / rho [dL^2] above which a liquid particle takes the coarse level's h: low
+#: enough that the rings on a collapsing cavity's surface keep their neighbours, chosen
+#: by the free collapse's R(t) (docs/design-notes.md, 'Axisymmetric scene')
+DILUTED_AREA = 1.5
+#: distance from the axis [dL] below which a particle's planar weight stops growing: the
+#: lattice starts at dL/2, so only particles that drift to the axis are bounded
+AXIS_MIN_RADIUS = 0.4
+#: width [h] of the band next to the axis where v_r / r blends into dv_r/dr
+AXIS_BLEND = 1.0
 
 
 def ring_masses(mass_per_radian: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -45,22 +76,41 @@ def ring_masses(mass_per_radian: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def masses_per_radian(ring_mass: np.ndarray, x: np.ndarray, n: int, out: np.ndarray) -> None:
-    """out[i] = m_i / (2 pi |x_i|) [kg/m] for i < n: the masses of the planar pair sums.
+def masses_per_radian(ring_mass: np.ndarray, x: np.ndarray, n: int, out: np.ndarray,
+                      r_min: float = 0.0) -> None:
+    """out[i] = m_i / (2 pi max(|x_i|, r_min)) [kg/m] for i < n: the masses of the planar
+    pair sums.
 
     ``ring_mass`` m [kg], ``x`` the distance from the axis [m] (negative for the mirror
-    images across the axis: their |x| is their source's)."""
+    images across the axis: their |x| is their source's); ``r_min`` [m] bounds the
+    planar weight of a particle that drifts to the axis (AXIS_MIN_RADIUS dL in a run)."""
     inv_2pi = 1.0 / (2.0 * math.pi)
     for i in range(n):
-        out[i] = ring_mass[i] * inv_2pi / abs(x[i])
+        out[i] = ring_mass[i] * inv_2pi / max(abs(x[i]), r_min)
+
+
+@njit(cache=True)
+def promote_diluted(mass_per_radian: np.ndarray, rho: np.ndarray, kind: np.ndarray,
+                    level: np.ndarray, n: int, area_limit: float) -> int:
+    """level[i] = 1 for the liquid particles i < n whose area mu_i / rho_i [m^2] exceeds
+    ``area_limit`` [m^2] (a particle keeps level 1 once it has it); returns how many
+    were promoted. Called at a list build, before the halo, so that ghosts and images
+    carry the level."""
+    promoted = 0
+    for i in range(n):
+        if kind[i] == LIQUID and level[i] == 0 and mass_per_radian[i] > area_limit * rho[i]:
+            level[i] = 1
+            promoted += 1
+    return promoted
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def add_hoop_divergence(drho: np.ndarray, x: np.ndarray, y: np.ndarray, vx: np.ndarray,
                         rho: np.ndarray, mass_per_radian: np.ndarray, pair_start: np.ndarray,
                         pair_j: np.ndarray, n_total: int, n_local: int, kernel_code: int,
-                        h: float, support: float, grad_scale: float,
-                        hoop: np.ndarray) -> None:
+                        h: float, support: float, grad_scale: float, r_blend: float,
+                        hoop: np.ndarray, dvr: np.ndarray, level: np.ndarray | None = None,
+                        class_constants: np.ndarray | None = None) -> None:
     """drho[i] -= rho_i <v_r / r>_i [kg m^-3 s^-1] for the owned particles i < n_local:
     the continuity equation's axisymmetric term, added to the planar rate
     -rho (dv_r/dr + dv_z/dz) of the pair sums.
@@ -78,30 +128,60 @@ def add_hoop_divergence(drho: np.ndarray, x: np.ndarray, y: np.ndarray, vx: np.n
     r v_r is even across it, the mirror images complete it. Averaged over the support
     as the planar rate is, it does not answer to the particle-scale noise of v_r that
     the particle's own v_r / r would amplify by 1 / r next to the axis.
-    ``hoop`` is a scratch (>= n_total,) [1/s]; the half list is that of the pair
-    passes (numerics.neighbours), over the same state (x, y, vx = vxe, rho = rhoe).
+
+    Within ``r_blend`` [m] of the axis the average's 1 / r_i gives way to the limit of
+    v_r / r on the axis, dv_r/dr (v_r is odd in r), with the weight w = r_i / r_blend:
+
+        <v_r / r>_i = w <v_r / r>_i + (1 - w) (dv_r/dr)_i,
+        (dv_r/dr)_i = sum_j V_j (v_r,j - v_r,i) dW_ij/dr_i,
+
+    bounded as r_i -> 0 and, for v_r linear in r, equal to v_r / r at every r_i.
+    ``level`` (None: one level) gives each pair the smoothing length of its class, with
+    ``class_constants`` (numerics.rates.pair_class_constants: support^2, 1/h, gradient
+    constant x grad_scale), as the pair passes do. ``hoop`` and ``dvr`` are scratches
+    (>= n_total,) [1/s]; the half list is that of the pair passes (numerics.neighbours),
+    over the same state (x, y, vx = vxe, rho = rhoe).
     """
     for i in range(n_total):
         hoop[i] = 0.0
+        dvr[i] = 0.0
     s2 = support * support
     inv_h, cf = kernel_gradient_constants(kernel_code, h)
     cf *= grad_scale
     for i in range(n_total):
         xi = x[i]
         yi = y[i]
-        wi = mass_per_radian[i] / rho[i] * vx[i]
+        vol_i = mass_per_radian[i] / rho[i]
+        wi = vol_i * vx[i]
         acc = 0.0
+        dvr_i = 0.0
         for k in range(np.uint64(pair_start[i]), np.uint64(pair_start[i + 1])):
             j = pair_j[k]
             dx = xi - x[j]
             dy = yi - y[j]
             r2 = dx * dx + dy * dy
-            if r2 >= s2:
+            s2p, inv_hp, cfp = s2, inv_h, cf
+            if level is not None:
+                t = level[i] + level[j]
+                s2p, inv_hp, cfp = class_constants[0, t], class_constants[1, t], \
+                    class_constants[2, t]
+            if r2 >= s2p:
                 continue
+            f = kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_hp, cfp)
             # (r_j - r_i) dW_ij/dr_i = -dx^2 (dW/dr)/r, the same for (i, j) and (j, i)
-            w = -dx * dx * kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_h, cf)
-            acc += w * mass_per_radian[j] / rho[j] * vx[j]
+            w = -dx * dx * f
+            vol_j = mass_per_radian[j] / rho[j]
+            acc += w * vol_j * vx[j]
             hoop[j] += w * wi
+            # (v_r,j - v_r,i) dW_ij/dr_i, and the same for j's sum
+            g = (vx[j] - vx[i]) * f * dx
+            dvr_i += vol_j * g
+            dvr[j] += vol_i * g
         hoop[i] += acc
+        dvr[i] += dvr_i
     for i in range(n_local):
-        drho[i] -= rho[i] * hoop[i] / x[i]
+        r_i = abs(x[i])
+        if r_i < r_blend:
+            drho[i] -= rho[i] * (hoop[i] / r_blend + (1.0 - r_i / r_blend) * dvr[i])
+        else:
+            drho[i] -= rho[i] * hoop[i] / x[i]

@@ -19,7 +19,6 @@ import numpy as np
 
 from sphmpi import __version__
 from sphmpi.config import Config
-from sphmpi.diagnostics.collapse import collapse_time
 from sphmpi.io.checkpoint import Checkpoint, write_checkpoint
 from sphmpi.io.timeseries import config_to_toml
 from sphmpi.parallel.slabs import SlabDomain, distributed_cuts
@@ -105,7 +104,6 @@ def restore_checkpoint(ck: Checkpoint, domain: SlabDomain) -> Restored:
                   earlier_wall_seconds=float(s.get("earlier_wall_seconds", 0.0)),
                   n_rebuilds=int(s["n_rebuilds"]),
                   series={k: [float(v) for v in ck.series[k]] for k in SERIES})
-    st.collapse_time = collapse_time(st.series["time"], st.series["void_area"])
     dom.n_rebalances = int(s["n_rebalances"])
     if same_layout:
         dom.cuts = ck.cuts.copy()

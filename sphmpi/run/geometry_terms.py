@@ -15,8 +15,11 @@ import math
 import numpy as np
 
 from sphmpi.config import Config
-from sphmpi.physics.axisymmetric import add_hoop_divergence, masses_per_radian
+from sphmpi.physics.axisymmetric import (AXIS_BLEND, AXIS_MIN_RADIUS, DILUTED_AREA,
+                                         add_hoop_divergence, masses_per_radian,
+                                         promote_diluted)
 from sphmpi.numerics.neighbours import NeighbourList
+from sphmpi.numerics.rates import pair_class_constants
 from sphmpi.scene.geometry import SceneGeometry
 from sphmpi.scene.particles import ParticleSet
 
@@ -39,6 +42,9 @@ class PlanarTerms:
                              geo: SceneGeometry) -> None:
         """None: the planar continuity equation is the pair sums'."""
 
+    def update_levels(self, ps: ParticleSet) -> None:
+        """None: a planar particle's level is the lattice's."""
+
     def void_volume(self, void: np.ndarray) -> float:
         """NaN: a planar scene has a void area, not a volume."""
         return math.nan
@@ -57,6 +63,9 @@ class AxisymmetricTerms(PlanarTerms):
         self.integral_factor = 2 if "y" in cfg.mirror_planes else 1
         self._mu = np.empty(0)
         self._hoop = np.empty(0)
+        self._dvr = np.empty(0)
+        self._dl = cfg.dl
+        self._classes: np.ndarray | None = None
         #: volume [m^3] of the ring each void point's cell sweeps, with the plane y = 0's
         #: half of the scene when it is a mirror
         self._void_ring_volume = (2.0 * math.pi * np.abs(void_x) * void_cell_area
@@ -68,8 +77,16 @@ class AxisymmetricTerms(PlanarTerms):
         n = ps.n_total
         if len(self._mu) < n:
             self._mu = np.empty(n + n // 4)
-        masses_per_radian(ps.m, ps.x, n, self._mu)
+        masses_per_radian(ps.m, ps.x, n, self._mu, AXIS_MIN_RADIUS * self._dl)
         return self._mu[:n]
+
+    def update_levels(self, ps: ParticleSet) -> None:
+        """Give the coarse level's h to the owned liquid particles whose area has grown
+        past DILUTED_AREA dL^2 (physics.axisymmetric.promote_diluted); at a list build,
+        before the halo."""
+        mu = self.pair_masses(ps)
+        promote_diluted(mu, ps.rho, ps.kind, ps.level, ps.n_local,
+                        DILUTED_AREA * self._dl * self._dl)
 
     def add_continuity_terms(self, ps: ParticleSet, nlist: NeighbourList,
                              geo: SceneGeometry) -> None:
@@ -78,9 +95,14 @@ class AxisymmetricTerms(PlanarTerms):
         n = ps.n_total
         if len(self._hoop) < n:
             self._hoop = np.empty(n + n // 4)
+            self._dvr = np.empty(n + n // 4)
+        if self._classes is None:
+            self._classes = pair_class_constants(geo.kernel_code, geo.h, geo.support, 0.0,
+                                                 0.0, geo.grad_scale, 0.0)
         add_hoop_divergence(ps.drho, ps.x, ps.y, ps.vxe, ps.rhoe, self._mu, nlist.pair_start,
                             nlist.pair_j, n, ps.n_local, geo.kernel_code, geo.h, geo.support,
-                            geo.grad_scale, self._hoop)
+                            geo.grad_scale, AXIS_BLEND * geo.h, self._hoop, self._dvr,
+                            ps.level if geo.refined else None, self._classes)
 
     def void_volume(self, void: np.ndarray) -> float:
         """Void volume [m^3] of the whole scene: the rings of the void points' cells

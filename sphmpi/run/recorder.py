@@ -17,7 +17,7 @@ import numpy as np
 
 from sphmpi import __version__
 from sphmpi.config import Config
-from sphmpi.diagnostics.collapse import collapse_time, run_results
+from sphmpi.diagnostics.collapse import run_results, series_collapse_time
 from sphmpi.diagnostics.probes import (VOID_PHI, fluid_fraction_at_points,
                                        liquid_statistics, make_probe_grids,
                                        mean_probe_pressure, shepard_pressure,
@@ -229,7 +229,7 @@ class Recorder:
         for k in SERIES:
             st.series[k].append(d[k])
         st.wall_profile.append(self.wall_load.last_line.copy())
-        st.collapse_time = collapse_time(st.series["time"], st.series["void_area"])
+        st.collapse_time = series_collapse_time(st.series, self.terms.axisymmetric)
         return d
 
     def series_arrays(self) -> dict[str, np.ndarray]:
@@ -271,8 +271,7 @@ class Recorder:
         Rayleigh-Plesset collapse time; ``first_step_done_after`` [s]: the start-up."""
         st, dom = self.state, self.domain
         n_particles, n_liquid = counts
-        res = run_results(np.array(st.series["time"]), np.array(st.series["void_area"]),
-                          np.array(st.series["jet_speed"]))
+        res = run_results(st.series, self.terms.axisymmetric)
         p_low = np.array(st.series["min_liquid_pressure"])
         low = int(np.nanargmin(p_low)) if np.isfinite(p_low).any() else -1
         return {

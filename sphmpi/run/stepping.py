@@ -248,6 +248,7 @@ class Stepper:
         self.detector.check_positions(ps)
         old = getattr(self, "nlist", None)  # None at the first build: count particles
         recut = self.balance.rebalance(ps, old, self.state.step)
+        self.recorder.terms.update_levels(ps)
         dom.migrate(ps)
         sort_owned_by_cell(ps, geo.support + geo.skin, geo.refined)  # the list's cells
         dom.build_halo(ps)

@@ -70,10 +70,14 @@ class SceneGeometry:
     #: the liquid's mirror image in the plane y = -d and has no particles of its own)
     wall_particles: bool = True
 
+    #: levels given to particles as the run goes (the axisymmetric scene's diluted
+    #: rings, physics.axisymmetric.promote_diluted), on a lattice of one spacing
+    adaptive_levels: bool = False
+
     @property
     def refined(self) -> bool:
-        """True with two resolution levels (scene.fine_radius)."""
-        return math.isfinite(self.fine_radius)
+        """True with two resolution levels (scene.fine_radius, or adaptive levels)."""
+        return math.isfinite(self.fine_radius) or self.adaptive_levels
 
     @property
     def max_support(self) -> float:
@@ -103,7 +107,9 @@ def scene_geometry(cfg: Config) -> SceneGeometry:
     d = None if s.standoff == "none" else float(s.standoff) * s.cavity_radius
     fine_r0 = resolve_fine_radius(cfg)  # as stored, unless cfg was built without load_config
     fine = math.inf if fine_r0 == "none" else float(fine_r0) * s.cavity_radius
-    coarse = 2.0 if math.isfinite(fine) else 1.0  # spacing and support of the outer level
+    # spacing and support of the outer level; the shell is as thick as the widest support
+    # that can meet it
+    coarse = 2.0 if math.isfinite(fine) or cfg.axisymmetric else 1.0
     return SceneGeometry(
         cavity_radius=s.cavity_radius,
         liquid_radius=s.liquid_radius * s.cavity_radius,
@@ -119,6 +125,7 @@ def scene_geometry(cfg: Config) -> SceneGeometry:
                     if cfg.sph.gradient_correction == "lattice" else 1.0),
         fine_radius=fine,
         wall_particles=cfg.sph.wall != "mirror",
+        adaptive_levels=cfg.axisymmetric,
     )
 
 
@@ -159,7 +166,7 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
     X = X.ravel()
     Y = Y.ravel()
     level = np.zeros(X.shape, dtype=np.int8)
-    if geo.refined:
+    if math.isfinite(geo.fine_radius):
         X, Y, level = coarsen_outside(X, Y, geo.fine_radius, dl, y_base)
     kind = classify(X, Y, geo)
     keep = kind >= 0
@@ -176,7 +183,7 @@ def build_particles(cfg: Config, relax: bool = True) -> tuple[ParticleSet, Scene
         kind=kind.astype(np.int8), pid=np.arange(n, dtype=np.int64), n_local=n,
         level=level,
     )
-    if geo.refined and relax:
+    if math.isfinite(geo.fine_radius) and relax:
         relax_interface(ps, geo.fine_radius, geo.cavity_radius, dl, geo.support,
                         geo.kernel_code, geo.h, geo.grad_scale,
                         cfg.scene.p_inf / geo.rho_init**2,
