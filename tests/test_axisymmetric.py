@@ -238,6 +238,7 @@ def test_free_spherical_collapse_follows_rayleigh_plesset(tmp_path):
     sim = Simulation(cfg)
     summary = sim.run()
     assert summary["status"] == "done", summary["message"]
+    assert summary["units"]["peak_wall_force"] == "N"  # the whole wall's, not per depth
     r0 = cfg.scene.cavity_radius
     sol = solve_rayleigh_plesset(r0, cfg.scene.p_inf, cfg.sph.rho0, sim.geo.liquid_radius,
                                  geometry="spherical")

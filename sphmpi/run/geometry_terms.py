@@ -45,6 +45,10 @@ class PlanarTerms:
     def update_levels(self, ps: ParticleSet) -> None:
         """None: a planar particle's level is the lattice's."""
 
+    def summary_units(self, units: dict[str, str]) -> dict[str, str]:
+        """summary.json's units (io.summary.SUMMARY_UNITS, the planar scene's)."""
+        return units
+
     def void_volume(self, void: np.ndarray) -> float:
         """NaN: a planar scene has a void area, not a volume."""
         return math.nan
@@ -79,6 +83,10 @@ class AxisymmetricTerms(PlanarTerms):
             self._mu = np.empty(n + n // 4)
         masses_per_radian(ps.m, ps.x, n, self._mu, AXIS_MIN_RADIUS * self._dl)
         return self._mu[:n]
+
+    def summary_units(self, units: dict[str, str]) -> dict[str, str]:
+        """summary.json's units: the force on the wall is the whole wall's [N]."""
+        return {**units, "peak_wall_force": "N"}
 
     def update_levels(self, ps: ParticleSet) -> None:
         """Give the coarse level's h to the owned liquid particles whose area has grown

@@ -308,5 +308,5 @@ class Recorder:
             "final_time": st.time,
             "first_step_done_after": first_step_done_after,
             **({"instability": st.instability} if st.instability else {}),
-            "units": SUMMARY_UNITS,
+            "units": self.terms.summary_units(SUMMARY_UNITS),
         }
