@@ -1,0 +1,156 @@
+"""The axisymmetric scene against the spherical bubble's references.
+
+Runs (one rank each, two at a time, resumable: a run with a summary.json is reused)
+the free spherical collapse at each --resolution, and the collapse at the stand-offs
+--standoff above the mirror wall at the first resolution, default method otherwise
+(5 MPa, R_S = 5 R0), and writes:
+
+- the free collapse's t_c against the spherical Rayleigh-Plesset equation at R_S, the
+  compressible radial reference at R_S (diagnostics.radial_reference, converged) and
+  the unbounded Rayleigh time t(R = 0.1 R0) = 0.99830 x 0.91468 R0 sqrt(rho/P_inf), with
+  the RMS of (R_eq - R_RP)/R0 down to R_RP = 0.2 R0;
+- near the wall, the time of the first minimum of the void volume over the free
+  collapse's (the collapse's prolongation) against Rattray's 1 + 0.205/gamma, and the
+  largest jet speed on the axis up to that minimum in units of sqrt(P_inf/rho) against
+  Plesset & Chapman 1971 (13 at gamma = 1, 17 at gamma = 1.5: 130 and 170 m/s at
+  P_inf/rho = 100 m^2/s^2, when the jet strikes the far side of the bubble).
+
+    python benchmarks/axisymmetric_checks.py --runs out/axisymmetric \\
+        --out benchmarks/results/axisymmetric.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from sphmpi.diagnostics.radial_reference import converged_collapse_time
+from sphmpi.diagnostics.rayleigh_plesset import solve_rayleigh_plesset
+
+#: Plesset & Chapman 1971: jet speed / sqrt(P_inf / rho) at the stand-offs they computed
+PLESSET_CHAPMAN = {1.0: 13.0, 1.5: 17.0}
+#: a minimum of R_eq counts once R_eq has risen by this much [R0] after it
+REBOUND = 0.05
+
+
+def case_dir(runs: Path, resolution: int, standoff: str) -> Path:
+    return runs / f"r{resolution}_g{standoff}"
+
+
+def run_case(runs: Path, resolution: int, standoff: str) -> Path:
+    out = case_dir(runs, resolution, standoff)
+    if (out / "summary.json").exists():
+        return out
+    args = [sys.executable, "-m", "sphmpi.cli", "run", "--out", str(out)]
+    for s in ("scene.geometry=axisymmetric", f"scene.standoff={standoff}",
+              f"scene.resolution={resolution}"):
+        args += ["--set", s]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(f"{out}.log", "w") as log:
+        subprocess.run(args, stdout=log, stderr=subprocess.STDOUT, check=False)
+    return out
+
+
+def first_minimum(t: np.ndarray, r_eq: np.ndarray, r0: float) -> tuple[float, float, int]:
+    """(time [s], R_eq [m], index) of the first minimum of R_eq: the lowest sample
+    before R_eq has risen by REBOUND R0 above it."""
+    low = 0
+    for k in range(1, len(r_eq)):
+        if r_eq[k] < r_eq[low]:
+            low = k
+        elif r_eq[k] > r_eq[low] + REBOUND * r0:
+            break
+    return float(t[low]), float(r_eq[low]), low
+
+
+def load(out: Path) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+    s = json.loads((out / "summary.json").read_text())
+    with xr.open_dataset(out / "timeseries.nc") as ds:
+        return (s, ds["time"].values, ds["equivalent_radius"].values, ds["jet_speed"].values)
+
+
+def free_table(runs: Path, resolutions: list[int]) -> list[str]:
+    lines = ["## Free collapse\n",
+             "| R0/dL | status | t_c [us] | Rayleigh-Plesset at R_S [us] | compressible at "
+             "R_S [us] | unbounded Rayleigh [us] | RMS (R_eq - R_RP)/R0 to 0.2 R0 | steps | "
+             "loop [s] |", "|---|---|---|---|---|---|---|---|---|"]
+    for res in resolutions:
+        s, t, r_eq, _ = load(case_dir(runs, res, "none"))
+        sc, rho = s["config"]["scene"], s["config"]["sph"]["rho0"]
+        r0, p_inf, r_s = sc["cavity_radius"], sc["p_inf"], sc["liquid_radius"] * sc["cavity_radius"]
+        sol = solve_rayleigh_plesset(r0, p_inf, rho, r_s, geometry="spherical")
+        t_comp = converged_collapse_time(r0, p_inf, r_s, rho, s["config"]["sph"]["c0"],
+                                         geometry="spherical")[0]
+        t_inf = 0.99830 * 0.91468 * r0 * math.sqrt(rho / p_inf)
+        ref = sol.radius_at(np.minimum(t, sol.collapse_time))
+        upto = (t < sol.collapse_time) & (ref >= 0.2 * r0)
+        rms = float(np.sqrt(np.mean(((r_eq[upto] - ref[upto]) / r0) ** 2)))
+        tc = s["collapse_time"]
+        refs = " | ".join(f"{ref_t * 1e6:.4f}" + (f" ({tc / ref_t - 1:+.2%})" if tc else "")
+                          for ref_t in (sol.collapse_time, t_comp, t_inf))
+        lines.append(f"| {res} | {s['status']} | {tc * 1e6 if tc else math.nan:.4f} | "
+                     f"{refs} | {rms:.2%} | {s['n_steps']} | {s['wall_seconds']:.1f} |")
+    return lines
+
+
+def wall_table(runs: Path, resolution: int, standoffs: list[str]) -> list[str]:
+    s, t, r_eq, _ = load(case_dir(runs, resolution, "none"))
+    r0 = s["config"]["scene"]["cavity_radius"]
+    t_free = first_minimum(t, r_eq, r0)[0]
+    lines = ["\n## Near the wall\n",
+             f"R0/dL = {resolution}. The free collapse's first volume minimum is at "
+             f"{t_free * 1e6:.4f} us.\n",
+             "| gamma | status | first minimum [us] | R_eq there [R0] | prolongation | "
+             "Rattray 1 + 0.205/gamma | jet up to it [m/s] | jet / sqrt(P_inf/rho) | "
+             "Plesset & Chapman |", "|---|---|---|---|---|---|---|---|---|"]
+    for g in standoffs:
+        s, t, r_eq, jet = load(case_dir(runs, resolution, g))
+        sc, rho = s["config"]["scene"], s["config"]["sph"]["rho0"]
+        t_min, r_min, k = first_minimum(t, r_eq, r0)
+        factor, rattray = t_min / t_free, 1.0 + 0.205 / float(g)
+        v = float(np.nanmax(jet[: k + 1]))
+        unit = math.sqrt(sc["p_inf"] / rho)
+        pc = PLESSET_CHAPMAN.get(float(g))
+        pc_text = f"{pc:g} ({v / unit / pc - 1:+.0%})" if pc else "-"
+        lines.append(f"| {g} | {s['status']} | {t_min * 1e6:.4f} | {r_min / r0:.3f} | "
+                     f"{factor:.4f} | {rattray:.4f} ({factor / rattray - 1:+.1%}) | {v:.0f} | "
+                     f"{v / unit:.2f} | {pc_text} |")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=Path, default=Path("out/axisymmetric"))
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/axisymmetric.md"))
+    ap.add_argument("--resolution", type=int, nargs="+", default=[40, 80])
+    ap.add_argument("--standoff", nargs="+", default=["1.5", "2", "3"])
+    ap.add_argument("--jobs", type=int, default=2)
+    a = ap.parse_args()
+    cases = ([(r, "none") for r in a.resolution]
+             + [(a.resolution[0], g) for g in a.standoff])
+    with ThreadPoolExecutor(a.jobs) as pool:
+        list(pool.map(lambda c: run_case(a.runs, *c), cases))
+    commits = sorted({json.loads((case_dir(a.runs, *c) / "summary.json").read_text())
+                      .get("git_commit", "unknown") or "unknown" for c in cases})
+    lines = ["# The axisymmetric scene against the spherical bubble's references\n",
+             "Written by `python benchmarks/axisymmetric_checks.py`: 5 MPa, R_S = 5 R0, the "
+             "default method, one rank per run. The first minimum of the void volume is "
+             f"that of the recorded samples (the lowest R_eq before it rises by {REBOUND} "
+             "R0).\n", *free_table(a.runs, a.resolution),
+             *wall_table(a.runs, a.resolution[0], a.standoff), "",
+             f"Runs of sphmpi commit(s): {', '.join(commits)}."]
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
