@@ -127,7 +127,8 @@ def test_ring_masses_and_masses_per_radian_invert():
 @pytest.mark.mpi
 @pytest.mark.slow
 def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
-    """The free spherical collapse at R0/dL 20 over its first 0.8 us on 1 and 2 ranks."""
+    """The free spherical collapse at R0/dL 20 over its first 1.15 us on 1 and 2 ranks, into
+    the stage where the diluted rings near the cavity take the coarse level's h."""
     import subprocess
     import sys
     from pathlib import Path
@@ -136,7 +137,7 @@ def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
 
     mpiexec = Path(sys.executable).parent / "mpiexec"
     sets = ["scene.geometry=axisymmetric", "scene.standoff=none", "scene.resolution=20",
-            "time.t_end=8e-7"]
+            "time.t_end=1.15e-6"]
     for n in (1, 2):
         cmd = [str(mpiexec), "-n", str(n), sys.executable, "-m", "sphmpi.cli", "run",
                "--out", str(tmp_path / f"n{n}")]
@@ -147,6 +148,7 @@ def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
     a = xr.open_dataset(tmp_path / "n1" / "timeseries.nc")
     b = xr.open_dataset(tmp_path / "n2" / "timeseries.nc")
     assert a.sizes["time"] == b.sizes["time"] >= 20
+    assert a["equivalent_radius"].values[-1] < 0.5 * 100e-6  # rings diluted past 1.5 dL^2
     for name in ("equivalent_radius", "kinetic_energy", "max_speed", "min_density",
                  "max_density", "liquid_mass"):
         x, y = a[name].values, b[name].values

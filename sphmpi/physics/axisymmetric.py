@@ -37,7 +37,8 @@ spherical collapse ends:
   and gaps of 2.7 dL open along the axis, wider than the support. A particle whose
   area exceeds ``DILUTED_AREA`` dL^2 therefore takes the second resolution level
   (twice h in its own pairs, 1.5 h with a fine partner; physics.kernels.PAIR_CLASS_SCALE),
-  decided at each list build (:func:`promote_diluted`): the level-dependent smoothing
+  decided at the list check of every step (:func:`count_diluted`; the list is rebuilt
+  then, and :func:`promote_diluted` promotes it): the level-dependent smoothing
   length of axisymmetric SPH (Garcia-Senz et al. 2009 adapt h to the particle's area)
   in the two steps the pair loops already have.
 - A particle that drifts to r -> 0 (the jet on the axis pulls the liquid in) would
@@ -89,6 +90,24 @@ def masses_per_radian(ring_mass: np.ndarray, x: np.ndarray, n: int, out: np.ndar
         out[i] = ring_mass[i] * inv_2pi / max(abs(x[i]), r_min)
 
 
+@njit(cache=True, inline="always")
+def _diluted(mass_per_radian: float, rho: float, kind: int, level: int,
+             area_limit: float) -> bool:
+    """A liquid particle at level 0 whose area mu / rho [m^2] exceeds ``area_limit``."""
+    return kind == LIQUID and level == 0 and mass_per_radian > area_limit * rho
+
+
+@njit(cache=True)
+def count_diluted(mass_per_radian: np.ndarray, rho: np.ndarray, kind: np.ndarray,
+                  level: np.ndarray, n: int, area_limit: float) -> int:
+    """How many of the particles i < n :func:`promote_diluted` would promote."""
+    count = 0
+    for i in range(n):
+        if _diluted(mass_per_radian[i], rho[i], kind[i], level[i], area_limit):
+            count += 1
+    return count
+
+
 @njit(cache=True)
 def promote_diluted(mass_per_radian: np.ndarray, rho: np.ndarray, kind: np.ndarray,
                     level: np.ndarray, n: int, area_limit: float) -> int:
@@ -98,7 +117,7 @@ def promote_diluted(mass_per_radian: np.ndarray, rho: np.ndarray, kind: np.ndarr
     carry the level."""
     promoted = 0
     for i in range(n):
-        if kind[i] == LIQUID and level[i] == 0 and mass_per_radian[i] > area_limit * rho[i]:
+        if _diluted(mass_per_radian[i], rho[i], kind[i], level[i], area_limit):
             level[i] = 1
             promoted += 1
     return promoted

@@ -16,8 +16,8 @@ import numpy as np
 
 from sphmpi.config import Config
 from sphmpi.physics.axisymmetric import (AXIS_BLEND, AXIS_MIN_RADIUS, DILUTED_AREA,
-                                         add_hoop_divergence, masses_per_radian,
-                                         promote_diluted)
+                                         add_hoop_divergence, count_diluted,
+                                         masses_per_radian, promote_diluted)
 from sphmpi.numerics.neighbours import NeighbourList
 from sphmpi.numerics.rates import pair_class_constants
 from sphmpi.scene.geometry import SceneGeometry
@@ -42,8 +42,13 @@ class PlanarTerms:
                              geo: SceneGeometry) -> None:
         """None: the planar continuity equation is the pair sums'."""
 
-    def update_levels(self, ps: ParticleSet) -> None:
-        """None: a planar particle's level is the lattice's."""
+    def levels_due(self, ps: ParticleSet) -> bool:
+        """False: a planar particle's level is the lattice's."""
+        return False
+
+    def update_levels(self, ps: ParticleSet) -> int:
+        """0: a planar particle's level is the lattice's."""
+        return 0
 
     def summary_units(self, units: dict[str, str]) -> dict[str, str]:
         """summary.json's units (io.summary.SUMMARY_UNITS, the planar scene's)."""
@@ -88,13 +93,20 @@ class AxisymmetricTerms(PlanarTerms):
         """summary.json's units: the force on the wall is the whole wall's [N]."""
         return {**units, "peak_wall_force": "N"}
 
-    def update_levels(self, ps: ParticleSet) -> None:
+    def levels_due(self, ps: ParticleSet) -> bool:
+        """Whether an owned liquid particle's area has grown past DILUTED_AREA dL^2 at
+        level 0 (checked at every step's list check: the step that finds one, on any
+        rank, rebuilds the list, and :meth:`update_levels` promotes it there)."""
+        return count_diluted(self.pair_masses(ps), ps.rho, ps.kind, ps.level, ps.n_local,
+                             DILUTED_AREA * self._dl * self._dl) > 0
+
+    def update_levels(self, ps: ParticleSet) -> int:
         """Give the coarse level's h to the owned liquid particles whose area has grown
-        past DILUTED_AREA dL^2 (physics.axisymmetric.promote_diluted); at a list build,
-        before the halo."""
+        past DILUTED_AREA dL^2 (physics.axisymmetric.promote_diluted), at a list build
+        before the halo; returns how many."""
         mu = self.pair_masses(ps)
-        promote_diluted(mu, ps.rho, ps.kind, ps.level, ps.n_local,
-                        DILUTED_AREA * self._dl * self._dl)
+        return promote_diluted(mu, ps.rho, ps.kind, ps.level, ps.n_local,
+                               DILUTED_AREA * self._dl * self._dl)
 
     def add_continuity_terms(self, ps: ParticleSet, nlist: NeighbourList,
                              geo: SceneGeometry) -> None:

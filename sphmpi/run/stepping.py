@@ -121,16 +121,17 @@ class Stepper:
         #: the per-step reductions' own buffers (SlabDomain.reduce_in_place): the list's
         #: motion bounds (d2, moved2, extent; now, then at the step's end) and, at the
         #: end of a time-balance window, the busy seconds this rank's speed estimate
-        #: gives for the window's work, minus them and its last re-cut's seconds; the
-        #: CFL limits and ring radius (vmax, amax, -r)
-        self._step_bounds, self._step_limits = np.zeros(9), np.zeros(3)
+        #: gives for the window's work, minus them and its last re-cut's seconds, and
+        #: whether a particle is due to change level (run.geometry_terms); the CFL limits
+        #: and ring radius (vmax, amax, -r)
+        self._step_bounds, self._step_limits = np.zeros(10), np.zeros(3)
         #: run the steps between list rebuilds and output steps in one jitted call
         #: (numerics.stepper) where it covers the configuration (the paper's method)
         self.jit_loop = (cfg.time.integrator == "predictor" and cfg.time.dt != "cfl"
                          and self.fixes.wall is None and not self.fixes.ring
                          and not cfg.mirror_planes and cfg.wall_mirror is None
                          and not geo.refined)
-        self._jit_reduced = np.empty(9)
+        self._jit_reduced = np.empty(10)
         self._jit_mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall",
                                                              "MPI_Allreduce", "MPI_Wtime")],
                                  dtype=np.int64)
@@ -298,8 +299,11 @@ class Stepper:
                 bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
             window_ends, predicted = self.balance.close_if_due(ps, nlist, self.state.step)
             bounds[6], bounds[7], bounds[8] = predicted, -predicted, self.balance.recut_seconds
+            bounds[9] = float(self.recorder.terms.levels_due(ps))
             dom.reduce_in_place(bounds, MPI.MAX)
         stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin, nlist.max_motion)
+        if bounds[9] > 0.0:  # a level changes at this step whatever the ranks, in a rebuild
+            stale = True
         if window_ends and self.balance.recut_pays(bounds[6], -bounds[7], bounds[8]):
             stale = True  # a rebuild that re-balances by the estimated speeds
         stale_at_end = quick_list_verdict(bounds[3], bounds[4], bounds[5], skin,
@@ -423,7 +427,7 @@ class Stepper:
         bounds = self._step_bounds
         bounds[2] = bounds[5] = nl.checked_extent
         bounds[3] = bounds[4] = math.inf
-        bounds[6], bounds[7], bounds[8] = 0.0, -0.0, self.balance.recut_seconds
+        bounds[6], bounds[7], bounds[8], bounds[9] = 0.0, -0.0, self.balance.recut_seconds, 0.0
         checked = nl.checked_xy
         cx, cy = (ps.x, ps.y) if checked is None else checked
         rec = self.recorder
