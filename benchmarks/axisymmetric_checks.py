@@ -32,13 +32,12 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from sphmpi.diagnostics.collapse import REBOUND_RISE, first_minimum_time
 from sphmpi.diagnostics.radial_reference import converged_collapse_time
 from sphmpi.diagnostics.rayleigh_plesset import solve_rayleigh_plesset
 
 #: Plesset & Chapman 1971: jet speed / sqrt(P_inf / rho) at the stand-offs they computed
 PLESSET_CHAPMAN = {1.0: 13.0, 1.5: 17.0}
-#: a minimum of R_eq counts once R_eq has risen by this much [R0] after it
-REBOUND = 0.05
 
 
 def case_dir(runs: Path, resolution: int, standoff: str) -> Path:
@@ -57,18 +56,6 @@ def run_case(runs: Path, resolution: int, standoff: str) -> Path:
     with open(f"{out}.log", "w") as log:
         subprocess.run(args, stdout=log, stderr=subprocess.STDOUT, check=False)
     return out
-
-
-def first_minimum(t: np.ndarray, r_eq: np.ndarray, r0: float) -> tuple[float, float, int]:
-    """(time [s], R_eq [m], index) of the first minimum of R_eq: the lowest sample
-    before R_eq has risen by REBOUND R0 above it."""
-    low = 0
-    for k in range(1, len(r_eq)):
-        if r_eq[k] < r_eq[low]:
-            low = k
-        elif r_eq[k] > r_eq[low] + REBOUND * r0:
-            break
-    return float(t[low]), float(r_eq[low]), low
 
 
 def load(out: Path) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
@@ -104,7 +91,7 @@ def free_table(runs: Path, resolutions: list[int]) -> list[str]:
 def wall_table(runs: Path, resolution: int, standoffs: list[str]) -> list[str]:
     s, t, r_eq, _ = load(case_dir(runs, resolution, "none"))
     r0 = s["config"]["scene"]["cavity_radius"]
-    t_free = first_minimum(t, r_eq, r0)[0]
+    t_free = first_minimum_time(t, r_eq)[0]
     lines = ["\n## Near the wall\n",
              f"R0/dL = {resolution}. The free collapse's first volume minimum is at "
              f"{t_free * 1e6:.4f} us.\n",
@@ -114,9 +101,9 @@ def wall_table(runs: Path, resolution: int, standoffs: list[str]) -> list[str]:
     for g in standoffs:
         s, t, r_eq, jet = load(case_dir(runs, resolution, g))
         sc, rho = s["config"]["scene"], s["config"]["sph"]["rho0"]
-        t_min, r_min, k = first_minimum(t, r_eq, r0)
+        t_min, r_min = first_minimum_time(t, r_eq)
         factor, rattray = t_min / t_free, 1.0 + 0.205 / float(g)
-        v = float(np.nanmax(jet[: k + 1]))
+        v = float(np.nanmax(jet[t <= t_min]))
         unit = math.sqrt(sc["p_inf"] / rho)
         pc = PLESSET_CHAPMAN.get(float(g))
         pc_text = f"{pc:g} ({v / unit / pc - 1:+.0%})" if pc else "-"
@@ -143,7 +130,7 @@ def main() -> None:
     lines = ["# The axisymmetric scene against the spherical bubble's references\n",
              "Written by `python benchmarks/axisymmetric_checks.py`: 5 MPa, R_S = 5 R0, the "
              "default method, one rank per run. The first minimum of the void volume is "
-             f"that of the recorded samples (the lowest R_eq before it rises by {REBOUND} "
+             f"that of the recorded samples (the lowest R_eq before it rises by {REBOUND_RISE} "
              "R0).\n", *free_table(a.runs, a.resolution),
              *wall_table(a.runs, a.resolution[0], a.standoff), "",
              f"Runs of sphmpi commit(s): {', '.join(commits)}."]

@@ -347,8 +347,8 @@ class Simulation:
         st.status = "done"
         if not math.isfinite(tc) and self.cfg.time.t_end == "auto":
             st.status = "no_collapse"
-            void = "volume did not fall to 0.1%" if self.cfg.axisymmetric else \
-                "area did not fall to 1%"
+            void = ("volume neither fell to 0.1%, nor passed a minimum,"
+                    if self.cfg.axisymmetric else "area did not fall to 1%")
             st.message = (f"no collapse: the void {void} of its initial "
                           f"value within t = {st.time:.3e} s ("
                           f"{self.cfg.time.max_time_factor} x the Rayleigh-Plesset time)")

@@ -250,3 +250,21 @@ def test_free_spherical_collapse_follows_rayleigh_plesset(tmp_path):
     ref = sol.radius_at(np.minimum(t, sol.collapse_time))
     upto = (t < sol.collapse_time) & (ref >= 0.2 * r0)
     assert np.sqrt(np.mean(((r_eq[upto] - ref[upto]) / r0) ** 2)) < 0.01
+
+
+def test_collapse_time_near_a_wall_is_the_first_volume_minimum():
+    """The sphere's t_c is R_eq = 0.1 R0 (a void volume of 0.1%) or, for a cavity that
+    rebounds first (pierced by its jet near a wall), the time of its first minimum."""
+    from sphmpi.diagnostics.collapse import series_collapse_time
+
+    r0 = 100e-6
+    t = np.linspace(0.0, 2e-6, 201)
+    pierced = r0 * (0.15 + 0.85 * np.abs(t - 1.3e-6) / 1.3e-6)  # lowest 0.15 R0 at 1.3 us
+    series = {"time": t, "equivalent_radius": pierced, "void_area": pierced ** 2}
+    assert series_collapse_time(series, axisymmetric=True) == pytest.approx(1.3e-6)
+    # the planar scene keeps its area rule: 0.15^2 of the area is never reached
+    assert np.isnan(series_collapse_time(series, axisymmetric=False))
+    spherical = r0 * np.maximum(1.0 - t / 1.2e-6, 0.0) ** 0.4 + 1e-9  # through 0.1 R0
+    series = {"time": t, "equivalent_radius": spherical, "void_area": spherical ** 2}
+    crossing = 1.2e-6 * (1.0 - 0.1 ** 2.5)  # R_eq = 0.1 R0
+    assert series_collapse_time(series, axisymmetric=True) == pytest.approx(crossing, rel=1e-3)

@@ -2,7 +2,10 @@
 
 - Collapse time t_c: the first time the void area falls to <= 1% of its
   initial value (R_eq = 0.1 R0), linearly interpolated between samples; in the
-  axisymmetric scene the void volume to <= 0.1% (the sphere's R_eq = 0.1 R0).
+  axisymmetric scene the void volume to <= 0.1% (the sphere's R_eq = 0.1 R0), or,
+  if the cavity rebounds before that, the time of the void volume's first minimum
+  (a bubble near a wall is pierced by its jet and may not shrink that far; its
+  collapse time is then the minimum's, as in Rattray's and the experiments').
 - Peak wall pressure: the maximum probe pressure over the run, with its time
   (tracked every step by the solver).
 - Max jet speed: the maximum jet speed for t <= t_c.
@@ -18,6 +21,8 @@ import numpy as np
 COLLAPSE_AREA_FRACTION = 0.01
 #: the axisymmetric scene's void volume at R_eq = 0.1 R0
 COLLAPSE_VOLUME_FRACTION = 1e-3
+#: a minimum of R_eq is the cavity's first once R_eq has risen this far above it [R0]
+REBOUND_RISE = 0.05
 
 
 def collapse_time(time: np.ndarray, void_area: np.ndarray,
@@ -39,14 +44,34 @@ def collapse_time(time: np.ndarray, void_area: np.ndarray,
     return float(time[k - 1] + w * (time[k] - time[k - 1]))
 
 
+def first_minimum_time(time: Sequence[float], r_eq: Sequence[float]) -> tuple[float, float]:
+    """(time [s], R_eq [m]) of the first minimum of the equivalent radius ``r_eq`` [m]:
+    its lowest sample before it has risen REBOUND_RISE R0 above it (R0 = r_eq[0]);
+    (NaN, NaN) while it has not risen so."""
+    r = np.asarray(r_eq, dtype=float)
+    if len(r) == 0:
+        return math.nan, math.nan
+    rise = REBOUND_RISE * r[0]
+    low = 0
+    for k in range(1, len(r)):
+        if r[k] < r[low]:
+            low = k
+        elif r[k] > r[low] + rise:
+            return float(time[low]), float(r[low])
+    return math.nan, math.nan
+
+
 def series_collapse_time(series: Mapping[str, Sequence[float]], axisymmetric: bool) -> float:
     """t_c [s] of a run's recorded ``series`` (run.state.SERIES): the void area's
     :func:`collapse_time` in the planar scene; in the axisymmetric one that of the void
-    volume, as R_eq^3 (R_eq = R0 (V / V0)^(1/3)), to COLLAPSE_VOLUME_FRACTION."""
+    volume, as R_eq^3 (R_eq = R0 (V / V0)^(1/3)), to COLLAPSE_VOLUME_FRACTION, or the
+    :func:`first_minimum_time` if that comes first."""
     if not axisymmetric:
         return collapse_time(series["time"], series["void_area"])
     volume = np.asarray(series["equivalent_radius"], dtype=float) ** 3
-    return collapse_time(series["time"], volume, COLLAPSE_VOLUME_FRACTION)
+    tc = collapse_time(series["time"], volume, COLLAPSE_VOLUME_FRACTION)
+    t_min = first_minimum_time(series["time"], series["equivalent_radius"])[0]
+    return t_min if t_min < tc or (math.isnan(tc) and not math.isnan(t_min)) else tc
 
 
 def run_results(series: Mapping[str, Sequence[float]], axisymmetric: bool) -> dict[str, float]:
