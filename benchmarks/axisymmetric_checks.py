@@ -2,7 +2,7 @@
 
 Runs (one rank each, two at a time, resumable: a run with a summary.json is reused)
 the free spherical collapse at each --resolution, and the collapse at the stand-offs
---standoff above the mirror wall at the first resolution, default method otherwise
+--standoff above the mirror wall at each --wall-resolution, default method otherwise
 (5 MPa, R_S = 5 R0), and writes:
 
 - the free collapse's t_c against the spherical Rayleigh-Plesset equation at R_S, the
@@ -119,10 +119,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/axisymmetric.md"))
     ap.add_argument("--resolution", type=int, nargs="+", default=[40, 80])
     ap.add_argument("--standoff", nargs="+", default=["1.5", "2", "3"])
+    ap.add_argument("--wall-resolution", type=int, nargs="+", default=[40, 80])
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args()
-    cases = ([(r, "none") for r in a.resolution]
-             + [(a.resolution[0], g) for g in a.standoff])
+    cases = ([(r, "none") for r in sorted(set(a.resolution) | set(a.wall_resolution))]
+             + [(r, g) for r in a.wall_resolution for g in a.standoff])
     with ThreadPoolExecutor(a.jobs) as pool:
         list(pool.map(lambda c: run_case(a.runs, *c), cases))
     commits = sorted({json.loads((case_dir(a.runs, *c) / "summary.json").read_text())
@@ -132,7 +133,8 @@ def main() -> None:
              "default method, one rank per run. The first minimum of the void volume is "
              f"that of the recorded samples (the lowest R_eq before it rises by {REBOUND_RISE} "
              "R0).\n", *free_table(a.runs, a.resolution),
-             *wall_table(a.runs, a.resolution[0], a.standoff), "",
+             *(line for r in a.wall_resolution for line in wall_table(a.runs, r, a.standoff)),
+             "",
              f"Runs of sphmpi commit(s): {', '.join(commits)}."]
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text("\n".join(lines) + "\n")
