@@ -9,9 +9,9 @@ the free spherical collapse at each --resolution, and the collapse at the stand-
   compressible radial reference at R_S (diagnostics.radial_reference, converged) and
   the unbounded Rayleigh time t(R = 0.1 R0) = 0.99830 x 0.91468 R0 sqrt(rho/P_inf), with
   the RMS of (R_eq - R_RP)/R0 down to R_RP = 0.2 R0;
-- near the wall, the time of the first minimum of the void volume over the free
-  collapse's (the collapse's prolongation) against Rattray's 1 + 0.205/gamma, and the
-  largest jet speed on the axis up to that minimum in units of sqrt(P_inf/rho) against
+- near the wall, t_c over the free collapse's (the collapse's prolongation) against
+  Rattray's 1 + 0.205/gamma, and the largest jet speed on the axis up to t_c in units
+  of sqrt(P_inf/rho) against
   Plesset & Chapman 1971 (13 at gamma = 1, 17 at gamma = 1.5: 130 and 170 m/s at
   P_inf/rho = 100 m^2/s^2, when the jet strikes the far side of the bubble).
 
@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from sphmpi.diagnostics.collapse import REBOUND_RISE, first_minimum_time
 from sphmpi.diagnostics.radial_reference import converged_collapse_time
 from sphmpi.diagnostics.rayleigh_plesset import solve_rayleigh_plesset
 
@@ -89,27 +88,28 @@ def free_table(runs: Path, resolutions: list[int]) -> list[str]:
 
 
 def wall_table(runs: Path, resolution: int, standoffs: list[str]) -> list[str]:
-    s, t, r_eq, _ = load(case_dir(runs, resolution, "none"))
-    r0 = s["config"]["scene"]["cavity_radius"]
-    t_free = first_minimum_time(t, r_eq)[0]
+    free = load(case_dir(runs, resolution, "none"))[0]
+    t_free = free["collapse_time"]
     lines = ["\n## Near the wall\n",
-             f"R0/dL = {resolution}. The free collapse's first volume minimum is at "
-             f"{t_free * 1e6:.4f} us.\n",
-             "| gamma | status | first minimum [us] | R_eq there [R0] | prolongation | "
-             "Rattray 1 + 0.205/gamma | jet up to it [m/s] | jet / sqrt(P_inf/rho) | "
+             f"R0/dL = {resolution}; the free collapse's t_c is {t_free * 1e6:.4f} us.\n",
+             "| gamma | status | t_c [us] | lowest R_eq to t_c [R0] | prolongation | "
+             "Rattray 1 + 0.205/gamma | largest jet to t_c [m/s] | jet / sqrt(P_inf/rho) | "
              "Plesset & Chapman |", "|---|---|---|---|---|---|---|---|---|"]
     for g in standoffs:
-        s, t, r_eq, jet = load(case_dir(runs, resolution, g))
+        s, t, r_eq, _ = load(case_dir(runs, resolution, g))
         sc, rho = s["config"]["scene"], s["config"]["sph"]["rho0"]
-        t_min, r_min = first_minimum_time(t, r_eq)
-        factor, rattray = t_min / t_free, 1.0 + 0.205 / float(g)
-        v = float(np.nanmax(jet[t <= t_min]))
+        tc, v = s["collapse_time"], s["max_jet_speed"]
+        if not tc:
+            lines.append(f"| {g} | {s['status']} | no collapse | | | | | | |")
+            continue
+        factor, rattray = tc / t_free, 1.0 + 0.205 / float(g)
         unit = math.sqrt(sc["p_inf"] / rho)
         pc = PLESSET_CHAPMAN.get(float(g))
         pc_text = f"{pc:g} ({v / unit / pc - 1:+.0%})" if pc else "-"
-        lines.append(f"| {g} | {s['status']} | {t_min * 1e6:.4f} | {r_min / r0:.3f} | "
-                     f"{factor:.4f} | {rattray:.4f} ({factor / rattray - 1:+.1%}) | {v:.0f} | "
-                     f"{v / unit:.2f} | {pc_text} |")
+        lines.append(f"| {g} | {s['status']} | {tc * 1e6:.4f} | "
+                     f"{np.nanmin(r_eq[t <= tc]) / sc['cavity_radius']:.3f} | {factor:.4f} | "
+                     f"{rattray:.4f} ({factor / rattray - 1:+.1%}) | {v:.0f} | {v / unit:.2f} | "
+                     f"{pc_text} |")
     return lines
 
 
@@ -130,9 +130,10 @@ def main() -> None:
                       .get("git_commit", "unknown") or "unknown" for c in cases})
     lines = ["# The axisymmetric scene against the spherical bubble's references\n",
              "Written by `python benchmarks/axisymmetric_checks.py`: 5 MPa, R_S = 5 R0, the "
-             "default method, one rank per run. The first minimum of the void volume is "
-             f"that of the recorded samples (the lowest R_eq before it rises by {REBOUND_RISE} "
-             "R0).\n", *free_table(a.runs, a.resolution),
+             "default method, one rank per run. t_c is the run's (summary.json): the void "
+             "volume at 0.1% (R_eq = 0.1 R0), or its first minimum if the cavity rebounds "
+             "before (diagnostics.collapse); the jet is the largest downward speed on the "
+             "axis inside the initial cavity up to t_c.\n", *free_table(a.runs, a.resolution),
              *(line for r in a.wall_resolution for line in wall_table(a.runs, r, a.standoff)),
              "",
              f"Runs of sphmpi commit(s): {', '.join(commits)}."]
