@@ -136,8 +136,11 @@ def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
     import xarray as xr
 
     mpiexec = Path(sys.executable).parent / "mpiexec"
+    # balance by work: the cuts by measured time follow the machine's load, and a cut
+    # moves the round-off, which a ring's level threshold and the void grid can turn
+    # into a step of their own late in the collapse
     sets = ["scene.geometry=axisymmetric", "scene.standoff=none", "scene.resolution=20",
-            "time.t_end=1.15e-6"]
+            "time.t_end=1.15e-6", "parallel.balance=work"]
     for n in (1, 2):
         cmd = [str(mpiexec), "-n", str(n), sys.executable, "-m", "sphmpi.cli", "run",
                "--out", str(tmp_path / f"n{n}")]
