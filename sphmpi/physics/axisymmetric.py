@@ -33,14 +33,13 @@ spherical collapse ends:
 - A liquid ring's area A = mu / rho in the plane grows as the ring moves towards the
   centre (its volume 2 pi r A is conserved, and r shrinks with the distance s from the
   centre: A ~ 1/s), so the particles thin out in the plane and a fixed h loses its
-  neighbours: at R_eq = 0.34 R0 the rings on the cavity's surface have A ~ 3 dL^2
-  and gaps of 2.7 dL open along the axis, wider than the support. A particle whose
-  area exceeds ``DILUTED_AREA`` dL^2 therefore takes the second resolution level
-  (twice h in its own pairs, 1.5 h with a fine partner; physics.kernels.PAIR_CLASS_SCALE),
-  decided at the list check of every step (:func:`count_diluted`; the list is rebuilt
-  then, and :func:`promote_diluted` promotes it): the level-dependent smoothing
-  length of axisymmetric SPH (Garcia-Senz et al. 2009 adapt h to the particle's area)
-  in the two steps the pair loops already have.
+  neighbours: late in the collapse gaps wider than the support open along the axis
+  (benchmarks/axisymmetric_dilution.py measures them). A particle whose area exceeds
+  ``DILUTED_AREA`` dL^2 therefore takes the second resolution level (twice h in its
+  own pairs, 1.5 h with a fine partner; physics.kernels.PAIR_CLASS_SCALE), decided at
+  the list check of every step (:func:`count_diluted`; the list is rebuilt then, and
+  :func:`promote_diluted` promotes it): a smoothing length that grows with the
+  particle's area, in the two steps the pair loops already have.
 - A particle that drifts to r -> 0 (the jet on the axis pulls the liquid in) would
   carry mu ~ 1/r and the hoop term ~ 1/r: the planar weight of the particles nearer
   than ``AXIS_MIN_RADIUS`` dL to the axis is that of one at that distance
