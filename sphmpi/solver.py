@@ -347,10 +347,9 @@ class Simulation:
         st.status = "done"
         if not math.isfinite(tc) and self.cfg.time.t_end == "auto":
             st.status = "no_collapse"
-            void = ("volume neither fell to 0.1%, nor passed a minimum,"
-                    if self.cfg.axisymmetric else "area did not fall to 1%")
-            st.message = (f"no collapse: the void {void} of its initial "
-                          f"value within t = {st.time:.3e} s ("
+            void = ("volume neither fell to 0.1% of its initial value nor passed a minimum"
+                    if self.cfg.axisymmetric else "area did not fall to 1% of its initial value")
+            st.message = (f"no collapse: the void {void} within t = {st.time:.3e} s ("
                           f"{self.cfg.time.max_time_factor} x the Rayleigh-Plesset time)")
         elif not math.isfinite(tc):
             st.message = f"no collapse before t_end = {st.time:.3e} s"
