@@ -271,3 +271,40 @@ def test_collapse_time_near_a_wall_is_the_first_volume_minimum():
     series = {"time": t, "equivalent_radius": spherical, "void_area": spherical ** 2}
     crossing = 1.2e-6 * (1.0 - 0.1 ** 2.5)  # R_eq = 0.1 R0
     assert series_collapse_time(series, axisymmetric=True) == pytest.approx(crossing, rel=1e-3)
+
+
+def test_resume_continues_the_axisymmetric_run_bit_for_bit(tmp_path):
+    """Killed at step 400 of the free collapse (R0/dL 20), after rings have taken level 1
+    and after its checkpoint at step 350, and resumed: the same run as one left alone."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import xarray as xr
+
+    sphmpi = [sys.executable, "-m", "sphmpi.cli", "run"]
+    sets = []
+    for s in ("scene.geometry=axisymmetric", "scene.standoff=none", "scene.resolution=20",
+              "time.t_end=1.15e-6", "output.checkpoint_every=350"):
+        sets += ["--set", s]
+    ref, cut = tmp_path / "reference", tmp_path / "resumed"
+    r = subprocess.run([*sphmpi, "--out", str(ref), *sets], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([*sphmpi, "--out", str(cut), *sets], capture_output=True, text=True,
+                       timeout=600, env={**os.environ, "SPHMPI_FAULT": "0:400"})
+    assert r.returncode != 0 and not (cut / "summary.json").exists()
+    r = subprocess.run([*sphmpi, "--resume", str(cut)], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "resumed from" in r.stderr and "at step 350" in r.stderr
+    a = json.loads(Path(ref / "summary.json").read_text())
+    b = json.loads(Path(cut / "summary.json").read_text())
+    assert a["n_steps"] > 400 and a["n_steps"] == b["n_steps"]
+    assert a["final_time"] == b["final_time"]
+    with xr.open_dataset(ref / "timeseries.nc") as x, xr.open_dataset(cut / "timeseries.nc") as y:
+        assert x["equivalent_radius"].values[-1] < 0.6 * 100e-6  # past the first promotions
+        for name in x.data_vars:
+            np.testing.assert_array_equal(x[name].values, y[name].values, err_msg=name)
