@@ -8,7 +8,7 @@ OUT    ?= out
 
 .PHONY: setup run docs-config test test-fast bench validate clean campaign-smoke \
 	campaign-resolution campaign-standoff campaign-highres campaign-levels \
-	campaign-wall-convergence paper stability-maps \
+	campaign-wall-convergence campaign-axisymmetric paper stability-maps \
 	chart-stability bench-lammps chart-accuracy-speed
 
 $(STAMP): pyproject.toml
@@ -77,6 +77,13 @@ campaign-smoke: $(STAMP)
 
 campaign-resolution campaign-standoff campaign-highres campaign-levels: campaign-%: $(STAMP)
 	$(BIN)/sphmpi campaign run campaigns/$*.toml --jobs 1 --out $(OUT)/campaigns/$*
+
+# The spherical cavity (the axisymmetric scene) against gamma at 5 and 50 MPa, and its chart
+campaign-axisymmetric: $(STAMP)
+	$(BIN)/sphmpi campaign run campaigns/axisymmetric_standoff.toml --jobs 1 \
+		--out $(OUT)/campaigns/axisymmetric_standoff
+	$(BIN)/sphmpi chart standoff $(OUT)/campaigns/axisymmetric_standoff/cube.nc \
+		-o $(OUT)/campaigns/axisymmetric_standoff/standoff.png
 
 # Grid convergence of the wall load (GCI on R0/dL 20 / 40 / 80, and 40 / 80 / 160 at gamma 1.2,
 # 5 MPa; the R0/dL 160 cases take tens of minutes on 2 ranks), the same 40 / 80 / 160 triplet

@@ -926,3 +926,15 @@ def test_dry_run_into_a_closed_pipe_ends_without_a_traceback() -> None:
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 1
     assert "Traceback" not in err and "BrokenPipe" not in err
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "campaigns").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_every_shipped_campaign_parses(path: Path) -> None:
+    """Each campaigns/*.toml expands into cases whose settings pass the configuration's
+    rules (a file that a rule change broke fails here, not in a user's run)."""
+    camp = load_campaign(path)
+    assert camp.cases
+    if path.stem == "axisymmetric_standoff":  # the spherical cavity's study
+        assert all(c.config.axisymmetric for c in camp.cases)
+        assert {c.config.sph.alpha for c in camp.cases} == {0.3}
