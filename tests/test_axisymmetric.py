@@ -208,6 +208,8 @@ def test_campaign_cube_carries_the_spheres_units(tmp_path):
     assert ds["peak_wall_force_reference"].attrs["units"] == "N"
     assert "spherical" in ds["rayleigh_plesset_collapse_time"].attrs["long_name"]
     assert "spherical" in ds["equivalent_radius_ratio"].attrs["long_name"]
+    assert ds.attrs["scene_geometry"] == "axisymmetric"
+    assert "spherical cavity" in ds.attrs["title"]
 
 
 def _linear_stretch(a):

@@ -680,6 +680,8 @@ def test_smoke_cube_is_complete_and_finite(smoke_run: tuple[Path, float]) -> Non
                     "characteristic_pressure", "Conventions"):
             assert key in cube.attrs, key
         assert cube.attrs["campaign_toml"] == SMOKE.read_text()
+        assert cube.attrs["scene_geometry"] == "planar"
+        assert "cylindrical cavity" in cube.attrs["title"]
         assert cube.attrs["n_cases_done"] == cube.attrs["n_cases"] == 3
         # the runs' commit, from each case's summary.json (this checkout's)
         from sphmpi.io.provenance import git_commit

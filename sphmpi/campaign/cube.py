@@ -629,10 +629,14 @@ def _global_attributes(campaign: Campaign, directory: Path,
     """The cube's CF global attributes: provenance, the campaign file and case counts."""
     n_done = int((table.wall_txt["status"] == "done").sum()
                  + (table.ref_txt["status"] == "done").sum())
+    axisymmetric = bool(campaign.cases) and campaign.cases[0].config.axisymmetric
+    cavity = "spherical" if axisymmetric else "cylindrical"
     return {
         "Conventions": "CF-1.10",
-        "title": f"sphmpi campaign {campaign.name}: cylindrical cavity collapse near a wall",
+        "title": f"sphmpi campaign {campaign.name}: {cavity} cavity collapse near a wall",
         "source": f"sphmpi {__version__} (2D weakly-compressible SPH)",
+        # scene.geometry of the cases: "planar" (a cylinder) or "axisymmetric" (a sphere)
+        "scene_geometry": "axisymmetric" if axisymmetric else "planar",
         "history": f"{datetime.now(timezone.utc).isoformat(timespec='seconds')} "
                    f"sphmpi campaign aggregate {directory}",
         "references": REFERENCES,

@@ -80,8 +80,10 @@ def run(args: argparse.Namespace, log: logging.Logger) -> int:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     r = data[0][2] if data else "?"
-    fig.suptitle(f"Stand-off study (paper Fig 4), R0/dL = {r}: campaign "
-                 f"{cube.attrs.get('campaign_name', '?')}")
+    study = ("Stand-off study of the spherical cavity"
+             if cube.attrs.get("scene_geometry") == "axisymmetric"
+             else "Stand-off study (paper Fig 4)")
+    fig.suptitle(f"{study}, R0/dL = {r}: campaign {cube.attrs.get('campaign_name', '?')}")
     fig.tight_layout()
     png = save_figure(fig, args.output)
     out_csv = write_csv(csv_path(png), CSV_HEADER, data, comment=provenance(cube))
