@@ -226,12 +226,16 @@ def test_uniform_stretch_is_divergence_free_up_to_the_axis():
 
 
 def test_diluted_liquid_takes_the_coarse_level():
-    mu = np.array([1.0, 1.6, 1.6, 2.0, 1.2])  # [kg/m]; with rho = 1: areas [m^2]
-    rho = np.ones(5)
-    kind = np.array([0, 0, 2, 0, 0], np.int8)  # LIQUID, LIQUID, WALL, LIQUID, LIQUID
-    level = np.array([0, 0, 0, 1, 0], np.int8)
-    assert promote_diluted(mu, rho, kind, level, 5, 1.5) == 1
-    assert level.tolist() == [0, 1, 0, 1, 0]  # liquid past the limit; a level stays
+    # rings at 1 m from the axis with rho = 1: mu / rho = m / (2 pi) [m^2]
+    m = 2.0 * np.pi * np.array([1.0, 1.6, 1.6, 2.0, 1.2, 1.0])
+    x = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0.5])  # the last ring is nearer the axis
+    rho = np.ones(6)
+    kind = np.array([0, 0, 2, 0, 0, 0], np.int8)  # LIQUID, LIQUID, WALL, LIQUID, ...
+    level = np.array([0, 0, 0, 1, 0, 0], np.int8)
+    assert promote_diluted(m, x, rho, kind, level, 6, 1.5, 0.0) == 2
+    assert level.tolist() == [0, 1, 0, 1, 0, 1]  # liquid past the limit; a level stays
+    level[5] = 0  # with r_min = 0.8 m the ring at 0.5 m weighs as one at 0.8 m: 1.25 m^2
+    assert promote_diluted(m, x, rho, kind, level, 6, 1.5, 0.8) == 0
 
 
 def test_free_spherical_collapse_follows_rayleigh_plesset(tmp_path):

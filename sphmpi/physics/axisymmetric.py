@@ -75,6 +75,12 @@ def ring_masses(mass_per_radian: np.ndarray, r: np.ndarray) -> np.ndarray:
     return 2.0 * math.pi * np.abs(r) * mass_per_radian
 
 
+@njit(cache=True, inline="always")
+def _mass_per_radian(ring_mass: float, x: float, r_min: float) -> float:
+    """m / (2 pi max(|x|, r_min)) [kg/m] (see :func:`masses_per_radian`)."""
+    return ring_mass * (1.0 / (2.0 * math.pi)) / max(abs(x), r_min)
+
+
 @njit(cache=True)
 def masses_per_radian(ring_mass: np.ndarray, x: np.ndarray, n: int, out: np.ndarray,
                       r_min: float = 0.0) -> None:
@@ -84,39 +90,40 @@ def masses_per_radian(ring_mass: np.ndarray, x: np.ndarray, n: int, out: np.ndar
     ``ring_mass`` m [kg], ``x`` the distance from the axis [m] (negative for the mirror
     images across the axis: their |x| is their source's); ``r_min`` [m] bounds the
     planar weight of a particle that drifts to the axis (AXIS_MIN_RADIUS dL in a run)."""
-    inv_2pi = 1.0 / (2.0 * math.pi)
     for i in range(n):
-        out[i] = ring_mass[i] * inv_2pi / max(abs(x[i]), r_min)
+        out[i] = _mass_per_radian(ring_mass[i], x[i], r_min)
 
 
 @njit(cache=True, inline="always")
-def _diluted(mass_per_radian: float, rho: float, kind: int, level: int,
-             area_limit: float) -> bool:
+def _diluted(ring_mass: float, x: float, rho: float, kind: int, level: int,
+             area_limit: float, r_min: float) -> bool:
     """A liquid particle at level 0 whose area mu / rho [m^2] exceeds ``area_limit``."""
-    return kind == LIQUID and level == 0 and mass_per_radian > area_limit * rho
+    return (kind == LIQUID and level == 0
+            and _mass_per_radian(ring_mass, x, r_min) > area_limit * rho)
 
 
 @njit(cache=True)
-def count_diluted(mass_per_radian: np.ndarray, rho: np.ndarray, kind: np.ndarray,
-                  level: np.ndarray, n: int, area_limit: float) -> int:
+def count_diluted(ring_mass: np.ndarray, x: np.ndarray, rho: np.ndarray, kind: np.ndarray,
+                  level: np.ndarray, n: int, area_limit: float, r_min: float) -> int:
     """How many of the particles i < n :func:`promote_diluted` would promote."""
     count = 0
     for i in range(n):
-        if _diluted(mass_per_radian[i], rho[i], kind[i], level[i], area_limit):
+        if _diluted(ring_mass[i], x[i], rho[i], kind[i], level[i], area_limit, r_min):
             count += 1
     return count
 
 
 @njit(cache=True)
-def promote_diluted(mass_per_radian: np.ndarray, rho: np.ndarray, kind: np.ndarray,
-                    level: np.ndarray, n: int, area_limit: float) -> int:
-    """level[i] = 1 for the liquid particles i < n whose area mu_i / rho_i [m^2] exceeds
-    ``area_limit`` [m^2] (a particle keeps level 1 once it has it); returns how many
-    were promoted. Called at a list build, before the halo, so that ghosts and images
-    carry the level."""
+def promote_diluted(ring_mass: np.ndarray, x: np.ndarray, rho: np.ndarray, kind: np.ndarray,
+                    level: np.ndarray, n: int, area_limit: float, r_min: float) -> int:
+    """level[i] = 1 for the liquid particles i < n whose area mu_i / rho_i [m^2] (ring mass
+    m [kg], distance from the axis x [m], mu as :func:`masses_per_radian` with ``r_min``
+    [m]) exceeds ``area_limit`` [m^2] (a particle keeps level 1 once it has it); returns
+    how many were promoted. Called at a list build, before the halo, so that ghosts and
+    images carry the level."""
     promoted = 0
     for i in range(n):
-        if _diluted(mass_per_radian[i], rho[i], kind[i], level[i], area_limit):
+        if _diluted(ring_mass[i], x[i], rho[i], kind[i], level[i], area_limit, r_min):
             level[i] = 1
             promoted += 1
     return promoted

@@ -97,16 +97,15 @@ class AxisymmetricTerms(PlanarTerms):
         """Whether an owned liquid particle's area has grown past DILUTED_AREA dL^2 at
         level 0 (checked at every step's list check: the step that finds one, on any
         rank, rebuilds the list, and :meth:`update_levels` promotes it there)."""
-        return count_diluted(self.pair_masses(ps), ps.rho, ps.kind, ps.level, ps.n_local,
-                             DILUTED_AREA * self._dl * self._dl) > 0
+        return count_diluted(ps.m, ps.x, ps.rho, ps.kind, ps.level, ps.n_local,
+                             DILUTED_AREA * self._dl * self._dl, AXIS_MIN_RADIUS * self._dl) > 0
 
     def update_levels(self, ps: ParticleSet) -> int:
         """Give the coarse level's h to the owned liquid particles whose area has grown
         past DILUTED_AREA dL^2 (physics.axisymmetric.promote_diluted), at a list build
         before the halo; returns how many."""
-        mu = self.pair_masses(ps)
-        return promote_diluted(mu, ps.rho, ps.kind, ps.level, ps.n_local,
-                               DILUTED_AREA * self._dl * self._dl)
+        return promote_diluted(ps.m, ps.x, ps.rho, ps.kind, ps.level, ps.n_local,
+                               DILUTED_AREA * self._dl * self._dl, AXIS_MIN_RADIUS * self._dl)
 
     def add_continuity_terms(self, ps: ParticleSet, nlist: NeighbourList,
                              geo: SceneGeometry) -> None:
