@@ -209,6 +209,7 @@ def test_campaign_cube_carries_the_spheres_units(tmp_path):
     assert "spherical" in ds["rayleigh_plesset_collapse_time"].attrs["long_name"]
     assert "spherical" in ds["equivalent_radius_ratio"].attrs["long_name"]
     assert ds.attrs["scene_geometry"] == "axisymmetric"
+    assert "void volume" in ds["collapse_time"].attrs["long_name"]
     assert "spherical cavity" in ds.attrs["title"]
 
 

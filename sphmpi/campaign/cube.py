@@ -179,6 +179,9 @@ _SCALARS: dict[str, tuple[str, str]] = {
 # what the axisymmetric scene (scene.geometry) changes in _SCALARS and _HISTORIES: its
 # particles are rings, its force is the wall's and its reference the spherical equation
 _AXISYMMETRIC_SCALARS: dict[str, tuple[str, str]] = {
+    "collapse_time": ("s", "collapse time t_gamma: first time the void volume is <= 0.1% of "
+                           "its initial value, or its first minimum if the cavity rebounds "
+                           "before"),
     "peak_wall_force": ("N", "peak over time of the force on the wall: integral of "
                              "(p - P_inf) 2 pi r dr over the wall"),
     "rayleigh_plesset_collapse_time": ("s", "spherical Rayleigh-Plesset collapse time "
@@ -194,15 +197,22 @@ _AXISYMMETRIC_HISTORIES: dict[str, tuple[str, str, str]] = {
 
 
 _AXISYMMETRIC_REFERENCE_LONG: dict[str, str] = {
+    "collapse_time": "no-wall collapse time t_inf: first time the void volume is <= 0.1% of "
+                     "its initial value",
     "peak_wall_force": "peak force on the plane y = 0 through the cavity centre: integral "
                        "of (p - P_inf) 2 pi r dr (no wall)",
 }
 
 
+def _axisymmetric(campaign: Campaign) -> bool:
+    """Whether the campaign's cases are of the axisymmetric scene (scene.geometry)."""
+    return bool(campaign.cases) and campaign.cases[0].config.axisymmetric
+
+
 def _tables(campaign: Campaign) -> tuple[dict, dict, dict]:
     """(_SCALARS, _HISTORIES, _REFERENCE_LONG) as the campaign's scene geometry writes
     them."""
-    if campaign.cases and campaign.cases[0].config.axisymmetric:
+    if _axisymmetric(campaign):
         return ({**_SCALARS, **_AXISYMMETRIC_SCALARS},
                 {**_HISTORIES, **_AXISYMMETRIC_HISTORIES},
                 {**_REFERENCE_LONG, **_AXISYMMETRIC_REFERENCE_LONG})
@@ -629,7 +639,7 @@ def _global_attributes(campaign: Campaign, directory: Path,
     """The cube's CF global attributes: provenance, the campaign file and case counts."""
     n_done = int((table.wall_txt["status"] == "done").sum()
                  + (table.ref_txt["status"] == "done").sum())
-    axisymmetric = bool(campaign.cases) and campaign.cases[0].config.axisymmetric
+    axisymmetric = _axisymmetric(campaign)
     cavity = "spherical" if axisymmetric else "cylindrical"
     return {
         "Conventions": "CF-1.10",
