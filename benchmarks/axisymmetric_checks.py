@@ -13,7 +13,12 @@ the free spherical collapse at each --resolution, and the collapse at the stand-
   Rattray's 1 + 0.205/gamma, and the largest jet speed on the axis up to t_c in units
   of sqrt(P_inf/rho) against
   Plesset & Chapman 1971 (13 at gamma = 1, 17 at gamma = 1.5: 130 and 170 m/s at
-  P_inf/rho = 100 m^2/s^2, when the jet strikes the far side of the bubble).
+  P_inf/rho = 100 m^2/s^2, when the jet strikes the far side of the bubble) and
+  against Supponen et al. 2016's scaling 0.9 / zeta with zeta = 0.195 gamma^-2, where
+  zeta < 0.1 (diagnostics.bubble_references), whose speeds grow as gamma^2. Their weak
+  and intermediate jets pierce the bubble in the last phase of the collapse and emerge
+  in the rebound, after R_eq = 0.1 R0, so the table also gives the largest jet of the
+  recorded series up to JET_WINDOW t_c, against which Supponen's figure is set.
 
     python benchmarks/axisymmetric_checks.py --runs out/axisymmetric \\
         --out benchmarks/results/axisymmetric.md
@@ -32,11 +37,15 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from sphmpi.diagnostics.bubble_references import (SUPPONEN_MAX_ANISOTROPY,
+                                                  supponen_anisotropy, supponen_jet_speed)
 from sphmpi.diagnostics.radial_reference import converged_collapse_time
 from sphmpi.diagnostics.rayleigh_plesset import solve_rayleigh_plesset
 
 #: Plesset & Chapman 1971: jet speed / sqrt(P_inf / rho) at the stand-offs they computed
 PLESSET_CHAPMAN = {1.0: 13.0, 1.5: 17.0}
+#: the jet compared with Supponen et al.'s is the largest up to this multiple of t_c
+JET_WINDOW = 1.05
 
 
 def case_dir(runs: Path, resolution: int, standoff: str) -> Path:
@@ -94,22 +103,30 @@ def wall_table(runs: Path, resolution: int, standoffs: list[str]) -> list[str]:
              f"R0/dL = {resolution}; the free collapse's t_c is {t_free * 1e6:.4f} us.\n",
              "| gamma | status | t_c [us] | lowest R_eq to t_c [R0] | prolongation | "
              "Rattray 1 + 0.205/gamma | largest jet to t_c [m/s] | jet / sqrt(P_inf/rho) | "
-             "Plesset & Chapman |", "|---|---|---|---|---|---|---|---|---|"]
+             "Plesset & Chapman | largest jet to "
+             f"{JET_WINDOW:g} t_c [m/s] | / sqrt(P_inf/rho) | zeta | Supponen et al. 0.9/zeta |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in standoffs:
-        s, t, r_eq, _ = load(case_dir(runs, resolution, g))
+        s, t, r_eq, jet = load(case_dir(runs, resolution, g))
         sc, rho = s["config"]["scene"], s["config"]["sph"]["rho0"]
         tc, v = s["collapse_time"], s["max_jet_speed"]
         if not tc:
-            lines.append(f"| {g} | {s['status']} | no collapse | | | | | | |")
+            lines.append(f"| {g} | {s['status']} | no collapse | | | | | | | | | | |")
             continue
         factor, rattray = tc / t_free, 1.0 + 0.205 / float(g)
         unit = math.sqrt(sc["p_inf"] / rho)
         pc = PLESSET_CHAPMAN.get(float(g))
         pc_text = f"{pc:g} ({v / unit / pc - 1:+.0%})" if pc else "-"
+        late = float(np.nanmax(jet[t <= JET_WINDOW * tc]))
+        zeta = supponen_anisotropy(float(g))
+        sup_text = "- (zeta >= 0.1)"
+        if zeta < SUPPONEN_MAX_ANISOTROPY:
+            sup = supponen_jet_speed(zeta, sc["p_inf"], rho) / unit
+            sup_text = f"{sup:.1f} ({late / unit / sup - 1:+.0%})"
         lines.append(f"| {g} | {s['status']} | {tc * 1e6:.4f} | "
                      f"{np.nanmin(r_eq[t <= tc]) / sc['cavity_radius']:.3f} | {factor:.4f} | "
                      f"{rattray:.4f} ({factor / rattray - 1:+.1%}) | {v:.0f} | {v / unit:.2f} | "
-                     f"{pc_text} |")
+                     f"{pc_text} | {late:.0f} | {late / unit:.2f} | {zeta:.4f} | {sup_text} |")
     return lines
 
 
