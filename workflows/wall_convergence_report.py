@@ -301,9 +301,11 @@ def target_paragraph(rows: list[Triplet],
             if _largest_part(coarse) == "load after 1.2 t_c":
                 why += (f" That late load is there at R0/dL {coarse['hi']} and not at "
                         f"{coarse['lo']}, whose run ends at "
-                        f"{windows[coarse['lo']]['end']:.3g} t_c: the whole-run impulse "
-                        "adds a late loading that the coarse resolution does not produce, "
-                        "which inflates the coarse step and lowers the apparent order.")
+                        f"{windows[coarse['lo']]['end']:.3g} t_c. It enlarges the coarse "
+                        "step, and so raises the apparent order: up to 1.2 t_c the coarse "
+                        f"and fine steps are {coarse['early'] + coarse['middle']:+.3g} and "
+                        f"{fine['early'] + fine['middle']:+.3g} Pa s, a load that does not "
+                        "yet shrink under refinement.")
         out += why
     return [out]
 
