@@ -2,13 +2,16 @@
 
 Runs (one rank each, two at a time, resumable: a run with a summary.json is reused)
 the free spherical collapse at each --resolution, and the collapse at the stand-offs
---standoff above the mirror wall at each --wall-resolution, default method otherwise
-(5 MPa, R_S = 5 R0), and writes:
+--standoff above the mirror wall at each --wall-resolution, for each far-field
+--boundary (scene.boundary: "unbounded", the liquid beyond R_S as the outer flow of an
+unbounded liquid; "pressure", P_inf held at R_S), default method otherwise (5 MPa,
+R_S = 5 R0), and writes, per boundary:
 
-- the free collapse's t_c against the spherical Rayleigh-Plesset equation at R_S, the
-  compressible radial reference at R_S (diagnostics.radial_reference, converged) and
-  the unbounded Rayleigh time t(R = 0.1 R0) = 0.99830 x 0.91468 R0 sqrt(rho/P_inf), with
-  the RMS of (R_eq - R_RP)/R0 down to R_RP = 0.2 R0;
+- the free collapse's t_c against the spherical Rayleigh-Plesset equation with P_inf
+  where the boundary puts it (at R_S, or at infinity), the compressible radial
+  reference with the same outer boundary (diagnostics.radial_reference, converged)
+  and the unbounded Rayleigh time t(R = 0.1 R0) = 0.99830 x 0.91468 R0 sqrt(rho/P_inf),
+  with the RMS of (R_eq - R_RP)/R0 down to R_RP = 0.2 R0;
 - near the wall, t_c over the free collapse's (the collapse's prolongation) against
   Rattray's 1 + 0.205/gamma, and the largest jet speed on the axis up to t_c in units
   of sqrt(P_inf/rho) against
@@ -48,17 +51,18 @@ PLESSET_CHAPMAN = {1.0: 13.0, 1.5: 17.0}
 JET_WINDOW = 1.05
 
 
-def case_dir(runs: Path, resolution: int, standoff: str) -> Path:
-    return runs / f"r{resolution}_g{standoff}"
+def case_dir(runs: Path, resolution: int, standoff: str, boundary: str) -> Path:
+    suffix = "" if boundary == "pressure" else f"_{boundary}"
+    return runs / f"r{resolution}_g{standoff}{suffix}"
 
 
-def run_case(runs: Path, resolution: int, standoff: str) -> Path:
-    out = case_dir(runs, resolution, standoff)
+def run_case(runs: Path, resolution: int, standoff: str, boundary: str) -> Path:
+    out = case_dir(runs, resolution, standoff, boundary)
     if (out / "summary.json").exists():
         return out
     args = [sys.executable, "-m", "sphmpi.cli", "run", "--out", str(out)]
     for s in ("scene.geometry=axisymmetric", f"scene.standoff={standoff}",
-              f"scene.resolution={resolution}"):
+              f"scene.resolution={resolution}", f"scene.boundary={boundary}"):
         args += ["--set", s]
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(f"{out}.log", "w") as log:
@@ -72,18 +76,24 @@ def load(out: Path) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
         return (s, ds["time"].values, ds["equivalent_radius"].values, ds["jet_speed"].values)
 
 
-def free_table(runs: Path, resolutions: list[int]) -> list[str]:
-    lines = ["## Free collapse\n",
-             "| R0/dL | status | t_c [us] | Rayleigh-Plesset at R_S [us] | compressible at "
-             "R_S [us] | unbounded Rayleigh [us] | RMS (R_eq - R_RP)/R0 to 0.2 R0 | steps | "
-             "loop [s] |", "|---|---|---|---|---|---|---|---|---|"]
+#: where each far-field boundary puts P_inf for the Rayleigh-Plesset reference
+P_INF_AT = {"pressure": "R_S", "unbounded": "infinity"}
+
+
+def free_table(runs: Path, resolutions: list[int], boundary: str) -> list[str]:
+    lines = ["### Free collapse\n",
+             f"| R0/dL | status | t_c [us] | Rayleigh-Plesset, P_inf at {P_INF_AT[boundary]} "
+             "[us] | compressible, same boundary [us] | unbounded Rayleigh [us] | RMS "
+             "(R_eq - R_RP)/R0 to 0.2 R0 | steps | loop [s] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for res in resolutions:
-        s, t, r_eq, _ = load(case_dir(runs, res, "none"))
+        s, t, r_eq, _ = load(case_dir(runs, res, "none", boundary))
         sc, rho = s["config"]["scene"], s["config"]["sph"]["rho0"]
         r0, p_inf, r_s = sc["cavity_radius"], sc["p_inf"], sc["liquid_radius"] * sc["cavity_radius"]
-        sol = solve_rayleigh_plesset(r0, p_inf, rho, r_s, geometry="spherical")
+        r_inf = math.inf if boundary == "unbounded" else r_s
+        sol = solve_rayleigh_plesset(r0, p_inf, rho, r_inf, geometry="spherical")
         t_comp = converged_collapse_time(r0, p_inf, r_s, rho, s["config"]["sph"]["c0"],
-                                         geometry="spherical")[0]
+                                         geometry="spherical", outer=boundary)[0]
         t_inf = 0.99830 * 0.91468 * r0 * math.sqrt(rho / p_inf)
         ref = sol.radius_at(np.minimum(t, sol.collapse_time))
         upto = (t < sol.collapse_time) & (ref >= 0.2 * r0)
@@ -96,10 +106,10 @@ def free_table(runs: Path, resolutions: list[int]) -> list[str]:
     return lines
 
 
-def wall_table(runs: Path, resolution: int, standoffs: list[str]) -> list[str]:
-    free = load(case_dir(runs, resolution, "none"))[0]
+def wall_table(runs: Path, resolution: int, standoffs: list[str], boundary: str) -> list[str]:
+    free = load(case_dir(runs, resolution, "none", boundary))[0]
     t_free = free["collapse_time"]
-    lines = ["\n## Near the wall\n",
+    lines = ["\n### Near the wall\n",
              f"R0/dL = {resolution}; the free collapse's t_c is {t_free * 1e6:.4f} us.\n",
              "| gamma | status | t_c [us] | lowest R_eq to t_c [R0] | prolongation | "
              "Rattray 1 + 0.205/gamma | largest jet to t_c [m/s] | jet / sqrt(P_inf/rho) | "
@@ -107,7 +117,7 @@ def wall_table(runs: Path, resolution: int, standoffs: list[str]) -> list[str]:
              f"{JET_WINDOW:g} t_c [m/s] | / sqrt(P_inf/rho) | zeta | Supponen et al. 0.9/zeta |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in standoffs:
-        s, t, r_eq, jet = load(case_dir(runs, resolution, g))
+        s, t, r_eq, jet = load(case_dir(runs, resolution, g, boundary))
         sc, rho = s["config"]["scene"], s["config"]["sph"]["rho0"]
         tc, v = s["collapse_time"], s["max_jet_speed"]
         if not tc:
@@ -137,10 +147,13 @@ def main() -> None:
     ap.add_argument("--resolution", type=int, nargs="+", default=[40, 80])
     ap.add_argument("--standoff", nargs="+", default=["1.5", "2", "3"])
     ap.add_argument("--wall-resolution", type=int, nargs="+", default=[40, 80])
+    ap.add_argument("--boundary", nargs="+", choices=tuple(P_INF_AT),
+                    default=["unbounded", "pressure"])
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args()
-    cases = ([(r, "none") for r in sorted(set(a.resolution) | set(a.wall_resolution))]
-             + [(r, g) for r in a.wall_resolution for g in a.standoff])
+    cases = [(r, g, b) for b in a.boundary
+             for r, g in ([(r, "none") for r in sorted(set(a.resolution) | set(a.wall_resolution))]
+                          + [(r, g) for r in a.wall_resolution for g in a.standoff])]
     with ThreadPoolExecutor(a.jobs) as pool:
         list(pool.map(lambda c: run_case(a.runs, *c), cases))
     commits = sorted({json.loads((case_dir(a.runs, *c) / "summary.json").read_text())
@@ -150,10 +163,13 @@ def main() -> None:
              "default method, one rank per run. t_c is the run's (summary.json): the void "
              "volume at 0.1% (R_eq = 0.1 R0), or its first minimum if the cavity rebounds "
              "before (diagnostics.collapse); the jet is the largest downward speed on the "
-             "axis inside the initial cavity up to t_c.\n", *free_table(a.runs, a.resolution),
-             *(line for r in a.wall_resolution for line in wall_table(a.runs, r, a.standoff)),
-             "",
-             f"Runs of sphmpi commit(s): {', '.join(commits)}."]
+             "axis inside the initial cavity up to t_c."]
+    for b in a.boundary:
+        lines += [f'\n## scene.boundary = "{b}": P_inf at {P_INF_AT[b]}\n',
+                  *free_table(a.runs, a.resolution, b),
+                  *(line for r in a.wall_resolution
+                    for line in wall_table(a.runs, r, a.standoff, b))]
+    lines += ["", f"Runs of sphmpi commit(s): {', '.join(commits)}."]
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

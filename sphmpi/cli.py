@@ -266,7 +266,7 @@ def cmd_validate(args: argparse.Namespace, log: Any) -> int:
     series = sim.series_arrays()
     geometry = "spherical" if cfg.axisymmetric else "planar"
     errors = symmetric_collapse_errors(s.cavity_radius, s.p_inf, cfg.sph.rho0,
-                                       sim.geo.liquid_radius, summary["collapse_time"],
+                                       cfg.rayleigh_plesset_r_inf, summary["collapse_time"],
                                        series["time"], series["equivalent_radius"],
                                        geometry=geometry)
     t_rp, tc_err = errors["rayleigh_plesset_collapse_time"], errors["collapse_time_relative_error"]
@@ -278,8 +278,9 @@ def cmd_validate(args: argparse.Namespace, log: Any) -> int:
     if MPI.COMM_WORLD.Get_rank() == 0:
         write_summary(Path(cfg.output.dir) / "validation.json", result)
     equation = "the spherical equation" if cfg.axisymmetric else "Eq 6"
+    r_inf = "inf" if math.isinf(cfg.rayleigh_plesset_r_inf) else f"{s.liquid_radius} R0"
     log.info(f"validate: t_c = {summary['collapse_time'] * 1e6:.4f} us, Rayleigh-Plesset "
-             f"({equation}, r_inf = {s.liquid_radius} R0) {t_rp * 1e6:.4f} us: relative "
+             f"({equation}, r_inf = {r_inf}) {t_rp * 1e6:.4f} us: relative "
              f"error {100 * tc_err:+.2f}%; RMS error of R_eq/R0 over t < t_c: {rms:.4f}")
     return EXIT_OK
 

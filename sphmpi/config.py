@@ -23,7 +23,7 @@ from typing import Any, Callable, Mapping
 
 KERNELS = ("wendland_c2", "cubic_spline", "lucy")
 WALLS = ("mirror", "dynamic", "fixed_density", "adami")
-BOUNDARIES = ("pressure", "fixed_shell")
+BOUNDARIES = ("pressure", "unbounded", "fixed_shell")
 SYMMETRIES = ("none", "half", "quarter", "auto")
 GEOMETRIES = ("planar", "axisymmetric")
 #: sph.tension (physics.eos.TENSION_MODELS, kept here so that config imports no numba)
@@ -206,6 +206,13 @@ class Config:
         return self.scene.geometry == "axisymmetric"
 
     @property
+    def rayleigh_plesset_r_inf(self) -> float:
+        """r_inf [m] of the scene's Rayleigh-Plesset reference: R_S, where the far-field
+        ring holds P_inf, or infinity beyond the unbounded outer flow (scene.boundary)."""
+        s = self.scene
+        return math.inf if s.boundary == "unbounded" else s.liquid_radius * s.cavity_radius
+
+    @property
     def mirror_planes(self) -> tuple[str, ...]:
         """Mirror planes through the cavity centre: () , ("x",) or ("x", "y")."""
         return {"none": (), "half": ("x",), "quarter": ("x", "y")}[self.symmetry]
@@ -254,7 +261,10 @@ OPTIONS: dict[str, dict[str, Option]] = {
             "R0", "must be in (1.5, 50] cavity radii", lambda v: _pos(v) and 1.5 < v <= 50,
             "it is in units of the cavity radius R0"),
         "boundary": Option(
-            "", f"must be one of {', '.join(BOUNDARIES)}", lambda v: v in BOUNDARIES),
+            "", f"must be one of {', '.join(BOUNDARIES)} (pressure: P_inf held at R_S; "
+            "unbounded: the liquid beyond R_S as the flow of an unbounded liquid, "
+            "axisymmetric scene only; fixed_shell: the paper's shell at rest)",
+            lambda v: v in BOUNDARIES),
         "symmetry": Option(
             "", f"must be one of {', '.join(SYMMETRIES)} (auto: quarter without a wall, "
             "else half)", lambda v: v in SYMMETRIES),
@@ -535,6 +545,11 @@ def _check_consistency(cfg: Config) -> None:
                           "\"none\"): a wall breaks the up-down symmetry; use 'half'")
     if s.geometry == "axisymmetric":
         _check_axisymmetric(cfg)
+    elif s.boundary == "unbounded":
+        raise ConfigError('scene.boundary = "unbounded" needs scene.geometry = "axisymmetric":'
+                          " the potential of a line sink grows without bound, and a cylinder"
+                          ' in unbounded liquid does not collapse; use "pressure" (P_inf at'
+                          " R_S, paper Eq 6)")
     if cfg.sph.tension == "cutoff" and cfg.sph.vapour_pressure >= s.p_inf:
         raise ConfigError(f"sph.vapour_pressure = {cfg.sph.vapour_pressure:g} Pa is not below "
                           f"scene.p_inf = {s.p_inf:g} Pa: with sph.tension = \"cutoff\" the "

@@ -92,7 +92,7 @@ class Simulation:
         self.stepper = Stepper(cfg, self.geo, self.domain, self.state, self.timers,
                                self.recorder, self.balance, self.detector, self.b, self.p_min)
         self.t_rp = rayleigh_collapse_time(
-            cfg.scene.cavity_radius, cfg.scene.p_inf, cfg.sph.rho0, self.geo.liquid_radius,
+            cfg.scene.cavity_radius, cfg.scene.p_inf, cfg.sph.rho0, cfg.rayleigh_plesset_r_inf,
             geometry="spherical" if cfg.axisymmetric else "planar")
         # Fault injection for the tests of error propagation across ranks:
         # SPHMPI_FAULT="rank:step" raises on that rank at that step.

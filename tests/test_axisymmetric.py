@@ -127,8 +127,9 @@ def test_ring_masses_and_masses_per_radian_invert():
 @pytest.mark.mpi
 @pytest.mark.slow
 def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
-    """The free spherical collapse at R0/dL 20 over its first 1.15 us on 1 and 2 ranks, into
-    the stage where the diluted rings near the cavity take the coarse level's h."""
+    """The free spherical collapse in unbounded liquid at R0/dL 20 over its first 1.22 us
+    on 1 and 2 ranks, into the stage where the diluted rings near the cavity take the
+    coarse level's h: the outer flow's sink strength is a sum over ranks."""
     import subprocess
     import sys
     from pathlib import Path
@@ -140,7 +141,7 @@ def test_one_and_two_ranks_give_the_same_axisymmetric_run(tmp_path):
     # moves the round-off, which a ring's level threshold and the void grid can turn
     # into a step of their own late in the collapse
     sets = ["scene.geometry=axisymmetric", "scene.standoff=none", "scene.resolution=20",
-            "time.t_end=1.15e-6", "parallel.balance=work"]
+            "scene.boundary=unbounded", "time.t_end=1.22e-6", "parallel.balance=work"]
     for n in (1, 2):
         cmd = [str(mpiexec), "-n", str(n), sys.executable, "-m", "sphmpi.cli", "run",
                "--out", str(tmp_path / f"n{n}")]
@@ -281,8 +282,9 @@ def test_collapse_time_near_a_wall_is_the_first_volume_minimum():
 
 
 def test_resume_continues_the_axisymmetric_run_bit_for_bit(tmp_path):
-    """Killed at step 400 of the free collapse (R0/dL 20), after rings have taken level 1
-    and after its checkpoint at step 350, and resumed: the same run as one left alone."""
+    """Killed at step 400 of the free collapse in unbounded liquid (R0/dL 20), after rings
+    have taken level 1 and after its checkpoint at step 350, and resumed: the same run as
+    one left alone (the outer flow's sink strength is checkpointed)."""
     import json
     import os
     import subprocess
@@ -294,7 +296,8 @@ def test_resume_continues_the_axisymmetric_run_bit_for_bit(tmp_path):
     sphmpi = [sys.executable, "-m", "sphmpi.cli", "run"]
     sets = []
     for s in ("scene.geometry=axisymmetric", "scene.standoff=none", "scene.resolution=20",
-              "time.t_end=1.15e-6", "output.checkpoint_every=350"):
+              "scene.boundary=unbounded", "time.t_end=1.22e-6",
+              "output.checkpoint_every=350"):
         sets += ["--set", s]
     ref, cut = tmp_path / "reference", tmp_path / "resumed"
     r = subprocess.run([*sphmpi, "--out", str(ref), *sets], capture_output=True, text=True,
@@ -315,3 +318,75 @@ def test_resume_continues_the_axisymmetric_run_bit_for_bit(tmp_path):
         assert x["equivalent_radius"].values[-1] < 0.6 * 100e-6  # past the first promotions
         for name in x.data_vars:
             np.testing.assert_array_equal(x[name].values, y[name].values, err_msg=name)
+
+
+@pytest.mark.parametrize("wall", [False, True])
+def test_outer_flow_fit_recovers_the_sinks_acceleration(wall):
+    """Liquid in a band at R_S with the pressure of the outer potential flow,
+    p = P_inf - rho0 (dQ/dt phi1 + Q^2 |g|^2 / 2) (sink, and image below a wall at
+    z = -gamma R0): the fit gives dQ/dt back, and ring particles set from it carry
+    v = Q g and the density of that pressure."""
+    from sphmpi.physics.eos import liquid_pressure, tait_b
+    from sphmpi.scene.boundary import outer_flow_fit_sums, set_outer_flow
+    from sphmpi.scene.particles import FARFIELD, LIQUID
+
+    r0, p_inf, rho0, b = 100e-6, 5e6, 1000.0, tait_b(1000.0, 1484.0)
+    image_y = -3.0 * r0 if wall else 0.0
+    q, qdot = 2.0e-7, 3.0e-1  # [m^3/s], [m^3/s^2]
+    angle = np.linspace(0.05, np.pi - 0.05, 40)
+    radius = np.r_[np.full(40, 4.9 * r0), np.full(40, 5.1 * r0)]
+    x, y = radius * np.sin(np.r_[angle, angle]), radius * np.cos(np.r_[angle, angle])
+    kind = np.r_[np.full(40, LIQUID), np.full(40, FARFIELD)].astype(np.int8)
+    d1 = np.hypot(x, y)
+    d2 = np.hypot(x, y - image_y)
+    phi1 = (1.0 / d1 + (1.0 / d2 if wall else 0.0)) / (4.0 * np.pi)
+    gx = -(x / d1**3 + (x / d2**3 if wall else 0.0)) / (4.0 * np.pi)
+    gy = -(y / d1**3 + ((y - image_y) / d2**3 if wall else 0.0)) / (4.0 * np.pi)
+    p = p_inf - rho0 * (qdot * phi1 + 0.5 * q * q * (gx**2 + gy**2))
+    num, den = outer_flow_fit_sums(x, y, p, kind, 80, 4.8 * r0, 5.0 * r0, image_y, wall, q,
+                                   p_inf, rho0)
+    assert num / den == pytest.approx(qdot, rel=1e-9)
+    vx, vy, rho = np.zeros(80), np.zeros(80), np.full(80, rho0)
+    set_outer_flow(x, y, vx, vy, rho, kind, 80, q, qdot, image_y, wall, p_inf, rho0, b)
+    ring = kind == FARFIELD
+    np.testing.assert_allclose(vx[ring], q * gx[ring], rtol=1e-12)
+    np.testing.assert_allclose(vy[ring], q * gy[ring], rtol=1e-12)
+    ring_p = [liquid_pressure(r, rho0, b, -np.inf) for r in rho[ring]]
+    np.testing.assert_allclose(ring_p, p[ring], rtol=1e-9)
+    assert np.all(rho[~ring] == rho0)  # the liquid's densities are left as they are
+
+
+def test_unbounded_outer_flow_is_for_the_sphere_only():
+    with pytest.raises(ConfigError, match="axisymmetric"):
+        load_config(None, ["scene.boundary=unbounded"])
+    cfg = load_config(None, ["scene.geometry=axisymmetric", "scene.boundary=unbounded"])
+    assert cfg.scene.boundary == "unbounded"
+
+
+def test_free_spherical_collapse_in_unbounded_liquid_follows_rayleigh(tmp_path):
+    """R0/dL 40, 5 MPa, the liquid beyond R_S = 5 R0 as the unbounded outer flow: t_c
+    within 1.5% of Rayleigh's t(R = 0.1 R0) = 0.99830 x 0.91468 R0 sqrt(rho/P_inf) =
+    1.2914 us, and R_eq(t) within 2% R0 (RMS) of the spherical Rayleigh-Plesset curve
+    with P_inf at infinity down to 0.2 R0; P_inf at R_S instead collapses 8% sooner."""
+    import math
+
+    from sphmpi.diagnostics.rayleigh_plesset import rayleigh_collapse_time, solve_rayleigh_plesset
+    from sphmpi.solver import Simulation
+
+    cfg = load_config(None, ["scene.geometry=axisymmetric", "scene.standoff=none",
+                             "scene.resolution=40", "scene.boundary=unbounded",
+                             f"output.dir={tmp_path}"])
+    sim = Simulation(cfg)
+    summary = sim.run()
+    assert summary["status"] == "done", summary["message"]
+    r0, p_inf, rho = cfg.scene.cavity_radius, cfg.scene.p_inf, cfg.sph.rho0
+    assert summary["rayleigh_plesset_collapse_time"] == pytest.approx(1.2914e-6, rel=1e-4)
+    assert summary["collapse_time"] == pytest.approx(1.2914e-6, rel=0.015)
+    at_r_s = rayleigh_collapse_time(r0, p_inf, rho, 5 * r0, geometry="spherical")
+    assert at_r_s < 0.93 * summary["collapse_time"]
+    sol = solve_rayleigh_plesset(r0, p_inf, rho, math.inf, geometry="spherical")
+    series = sim.series_arrays()
+    t, r_eq = series["time"], series["equivalent_radius"]
+    ref = sol.radius_at(np.minimum(t, sol.collapse_time))
+    upto = (t < sol.collapse_time) & (ref >= 0.2 * r0)
+    assert np.sqrt(np.mean(((r_eq[upto] - ref[upto]) / r0) ** 2)) < 0.02

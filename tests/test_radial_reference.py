@@ -312,3 +312,25 @@ def test_spherical_geometry_is_checked():
         compressible_collapse(R0, 5e6, R_S, cells=10, geometry="cylindrical")
     with pytest.raises(ValueError, match="geometry must be one of"):
         lagrangian_boundary_collapse_time(R0, 5e6, RHO0, R_S, geometry="axisymmetric")
+
+
+def test_unbounded_outer_flow_in_the_sphere():
+    """The outer surface as the boundary of the incompressible flow of an unbounded liquid:
+    in the low-Mach limit the collapse is Rayleigh's t(0.1 R0) = 0.99830 t_R, whatever
+    R_S; at c0 = 1484 m/s and 5 MPa, R_S = 5 R0, compressibility delays it (measured
+    +1.86%); beyond acoustic reach (R_S = 20 R0) it is the collapse with P_inf at R_S."""
+    p_inf = 5e6
+    t_rayleigh = rayleigh_collapse_time(R0, p_inf, RHO0, math.inf, geometry="spherical")
+    stiff = [compressible_collapse(R0, p_inf, R_S, c0=10.0 * C0, cells=n, outer="unbounded",
+                                   **SPHERE).collapse_time for n in (100, 200, 400)]
+    assert _richardson(*stiff)[0] == pytest.approx(t_rayleigh, rel=1e-3)
+    sol = compressible_collapse(R0, p_inf, R_S, cells=200, outer="unbounded", **SPHERE)
+    # the outer flow's kinetic energy 2 pi rho0 R^3 u^2 is in the budget
+    assert sol.energy_error < 3e-4
+    assert 0.01 < sol.collapse_time / t_rayleigh - 1.0 < 0.03
+    far = {outer: compressible_collapse(R0, p_inf, 20 * R0, cells=200, grading=128.0,
+                                        outer=outer, **SPHERE).collapse_time
+           for outer in ("pressure", "unbounded")}
+    assert far["unbounded"] == pytest.approx(far["pressure"], rel=1e-4)
+    with pytest.raises(ValueError, match="spherical"):
+        compressible_collapse(R0, p_inf, R_S, cells=10, outer="unbounded")

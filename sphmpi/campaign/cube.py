@@ -184,8 +184,9 @@ _AXISYMMETRIC_SCALARS: dict[str, tuple[str, str]] = {
                            "before"),
     "peak_wall_force": ("N", "peak over time of the force on the wall: integral of "
                              "(p - P_inf) 2 pi r dr over the wall"),
-    "rayleigh_plesset_collapse_time": ("s", "spherical Rayleigh-Plesset collapse time "
-                                            "(r_inf = R_S) to R = 0.1 R0"),
+    "rayleigh_plesset_collapse_time": ("s", "spherical Rayleigh-Plesset collapse time to "
+                                            "R = 0.1 R0, with P_inf at R_S (scene.boundary "
+                                            "pressure) or at infinity (unbounded)"),
 }
 _AXISYMMETRIC_HISTORIES: dict[str, tuple[str, str, str]] = {
     "wall_force": ("wall_force", "N", "force on the wall in excess of P_inf, integral of "

@@ -3,10 +3,12 @@
 A run directory (``summary.json``, ``timeseries.nc``, snapshots if
 ``output.snapshot_every > 0``) gets ``run.png`` with four panels:
 
-(a) the equivalent cavity radius R_eq(t)/R0 against the 2D Rayleigh-Plesset
-    solution (paper Eq 6, :func:`~sphmpi.diagnostics.rayleigh_plesset.solve_rayleigh_plesset`)
-    of the same R0, P_inf, rho0 and r_inf = liquid_radius R0 (a free collapse:
-    Eq 6 has no wall, so with a wall the curve shows how much the wall delays it);
+(a) the equivalent cavity radius R_eq(t)/R0 against the Rayleigh-Plesset
+    solution (:func:`~sphmpi.diagnostics.rayleigh_plesset.solve_rayleigh_plesset`:
+    paper Eq 6, or the spherical equation of the axisymmetric scene) of the same R0,
+    P_inf, rho0 and r_inf (``Config.rayleigh_plesset_r_inf``: liquid_radius R0, or
+    infinity beyond the unbounded outer flow), a free collapse: the equation has no
+    wall, so with a wall the curve shows how much the wall delays it;
 (b) the probe pressure p(t) [MPa]: the wall probe, or without a wall the
     centre probe (:mod:`sphmpi.diagnostics.probes`);
 (c) the jet speed [m/s];
@@ -260,10 +262,13 @@ def run_figure(run_dir: str | Path) -> tuple["Figure", dict[str, Any]]:
 
     ax_r.plot(t_us, series["equivalent_radius"].values / s.cavity_radius, color="C0",
               label="SPH R_eq/R0", gid="sph_radius")
-    rp = solve_rayleigh_plesset(s.cavity_radius, s.p_inf, cfg.sph.rho0,
-                                s.liquid_radius * s.cavity_radius)
+    r_inf = cfg.rayleigh_plesset_r_inf
+    rp = solve_rayleigh_plesset(s.cavity_radius, s.p_inf, cfg.sph.rho0, r_inf,
+                                geometry="spherical" if cfg.axisymmetric else "planar")
+    equation = "spherical Rayleigh-Plesset" if cfg.axisymmetric else "2D Rayleigh-Plesset (Eq 6"
+    r_inf_text = "inf" if math.isinf(r_inf) else f"{s.liquid_radius:g} R0"
     ax_r.plot(rp.time * 1e6, rp.radius / s.cavity_radius, color="0.3", ls="--",
-              label=f"2D Rayleigh-Plesset (Eq 6, r_inf = {s.liquid_radius:g} R0"
+              label=f"{equation}{' (' if cfg.axisymmetric else ', '}r_inf = {r_inf_text}"
                     f"{', no wall' if cfg.has_wall else ''})", gid="rayleigh_plesset")
     ax_r.set_ylim(0.0, 1.1)
     ax_r.set_ylabel("equivalent radius R_eq/R0 [-]")

@@ -186,8 +186,8 @@ def _radius_power(r, spherical):
 
 
 @njit(cache=True)
-def _forces(r, u, m, inv_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical, acc, pres,
-            visc, vol, sound):
+def _forces(r, u, m, inv_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical,
+            added_mass, acc, pres, visc, vol, sound):
     """Accelerations ``acc`` (m/s^2) of the nodes at positions ``r``, velocities ``u``.
 
     ``m`` is the cell mass and ``inv_mass`` the inverse node mass (per unit
@@ -199,6 +199,12 @@ def _forces(r, u, m, inv_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical
     ``visc`` (Pa), the volume ``vol`` (m^2 per unit length, or m^3) and the
     sound speed ``sound`` (m/s). Returns False if a cell has a non-positive
     volume (tangled mesh) or the state is not finite.
+
+    ``added_mass`` [kg/m^3] (0: none) makes the outer node the boundary of the
+    incompressible flow of an unbounded liquid beyond it (sphere only): the outer
+    flow's pressure there is P_inf + rho0 (R a + 3/2 u^2), so the node moves as
+    (m_node + added_mass R^3) a = 4 pi R^2 (P_last - P_inf - 3/2 rho0 u^2), with
+    added_mass = 4 pi rho0.
     """
     n = m.shape[0]
     surface = 4.0 * math.pi if spherical else 2.0 * math.pi  # dV/dr / r**(d - 1)
@@ -225,7 +231,12 @@ def _forces(r, u, m, inv_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical
         p_right = pres[i] + q
         acc[i] = surface * _radius_power(r_in, spherical) * (p_left - p_right) * inv_mass[i]
         p_left = p_right
-    acc[n] = surface * _radius_power(r[n], spherical) * (p_left - p_inf) * inv_mass[n]
+    if added_mass > 0.0:
+        rn, un = r[n], u[n]
+        acc[n] = (surface * rn * rn * (p_left - p_inf - 1.5 * rho0 * un * un)
+                  / (1.0 / inv_mass[n] + added_mass * rn * rn * rn))
+    else:
+        acc[n] = surface * _radius_power(r[n], spherical) * (p_left - p_inf) * inv_mass[n]
     return math.isfinite(acc[0]) and math.isfinite(acc[n])
 
 
@@ -278,7 +289,7 @@ def _hermite_crossing(t0, dt, y0, y1, v0, v1, target):
 
 @njit(cache=True)
 def _advance(r, u, acc, vol, sound, m, inv_mass, t, rho0, b, c0, p_inf, p_b, c_quad, c_lin,
-             spherical, cfl, target, max_steps, ts, rs, vs):
+             spherical, added_mass, cfl, target, max_steps, ts, rs, vs):
     """Advance the leapfrog up to ``max_steps`` steps or until ``r[0] <= target``.
 
     ``r``, ``u``, and ``acc``, ``vol``, ``sound`` (those of the current state,
@@ -306,7 +317,7 @@ def _advance(r, u, acc, vol, sound, m, inv_mass, t, rho0, b, c0, p_inf, p_b, c_q
             r[j] += dt * u_half[j]
             u_pred[j] = u_half[j] + 0.5 * dt * acc[j]
         ok = _forces(r, u_pred, m, inv_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical,
-                     acc, pres, visc, vol, sound)
+                     added_mass, acc, pres, visc, vol, sound)
         if not ok:
             return _TANGLED, step, t, dissipated, 0.0, 0.0
         for j in range(n + 1):
@@ -527,8 +538,8 @@ def _initial_state(r0: float, r_s: float, cells: int, grading: float, rho_init: 
     return r, m, node_mass
 
 
-def _integrate(r, u, m, node_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical, cfl,
-               target):
+def _integrate(r, u, m, node_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical,
+               added_mass, cfl, target):
     """Leapfrog from the initial state ``(r, u)`` (advanced in place) until ``R <= target`` (m).
 
     Returns ``(time, radius, velocity, t_cross, state_time, dissipated, steps)``:
@@ -541,8 +552,8 @@ def _integrate(r, u, m, node_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spher
     acc = np.empty(n + 1)
     vol = np.empty(n)
     sound = np.empty(n)
-    _forces(r, u, m, inv_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical, acc,
-            np.empty(n), np.empty(n), vol, sound)
+    _forces(r, u, m, inv_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spherical, added_mass,
+            acc, np.empty(n), np.empty(n), vol, sound)
     t_chunks = [np.zeros(1)]
     r_chunks = [np.array([r[0]])]
     v_chunks = [np.array([u[0]])]
@@ -555,7 +566,7 @@ def _integrate(r, u, m, node_mass, rho0, b, c0, p_inf, p_b, c_quad, c_lin, spher
     while True:
         status, k, t, diss, t_cross, v_cross = _advance(
             r, u, acc, vol, sound, m, inv_mass, t, rho0, b, c0, p_inf, p_b, c_quad, c_lin,
-            spherical, cfl, target, _CHUNK_STEPS, ts, rs, vs)
+            spherical, added_mass, cfl, target, _CHUNK_STEPS, ts, rs, vs)
         dissipated += diss
         steps += k
         if status == _TANGLED:
@@ -608,6 +619,7 @@ def compressible_collapse(
     q_quadratic: float = 1.0,
     q_linear: float = DEFAULT_Q_LINEAR,
     geometry: str = "planar",
+    outer: str = "pressure",
 ) -> RadialSolution:
     """Collapse of an empty cylindrical or spherical cavity in a compressible Tait liquid (1D).
 
@@ -646,6 +658,13 @@ def compressible_collapse(
         ``"planar"`` (the cylindrical cavity of the 2D scene, per unit length)
         or ``"spherical"`` (the axisymmetric scene's cavity); default
         ``"planar"``.
+    outer : str, optional
+        ``"pressure"`` (default): the outer material surface is held at ``P_inf``
+        (sphmpi's ``scene.boundary = "pressure"``). ``"unbounded"`` (spherical
+        only): it is the boundary of the incompressible flow of the unbounded
+        liquid beyond it, at rest and at ``P_inf`` far away (sphmpi's
+        ``scene.boundary = "unbounded"``); that flow adds its kinetic energy
+        ``2 pi rho0 R_out^3 u_out^2`` to the energy balance.
 
     Returns
     -------
@@ -671,18 +690,25 @@ def compressible_collapse(
     _check_collapse_ranges(r0, r_s, p_inf, p_b, b, stop_fraction, cfl, q_quadratic, q_linear,
                            geometry)
     n = DEFAULT_CELLS if cells is None else _check_cells(cells)
+    if outer not in ("pressure", "unbounded"):
+        raise ValueError(f'outer must be "pressure" or "unbounded", got {outer!r}')
+    if outer == "unbounded" and geometry != "spherical":
+        raise ValueError('outer = "unbounded" needs geometry = "spherical": the flow of a '
+                         "line sink has no finite energy in an unbounded liquid")
+    added_mass = 4.0 * math.pi * rho0 if outer == "unbounded" else 0.0
 
     rho_init = float(tait_density(p_inf, rho0, c0))
     r, m, node_mass = _initial_state(r0, r_s, n, grading, rho_init, geometry)
     u = np.zeros(n + 1)
     time, radius, velocity, t_cross, state_time, dissipated, steps = _integrate(
         r, u, m, node_mass, rho0, b, c0, p_inf, p_b, float(q_quadratic), float(q_linear),
-        geometry == "spherical", cfl, float(stop_fraction) * r0)
+        geometry == "spherical", added_mass, cfl, float(stop_fraction) * r0)
 
     factor, power = _GEOMETRY[geometry]
     rho = m / (factor * (r[1:] ** power - r[:-1] ** power))
     kinetic = 0.5 * float(np.sum(node_mass * u * u))
     internal = float(np.sum(m * _internal_energy(rho, rho_init, rho0, b)))
+    kinetic += 0.5 * added_mass * r[-1] ** 3 * u[-1] ** 2  # the outer flow's
     work = _boundary_work(r[0], r[-1], r0, r_s, p_inf, p_b, geometry)
     energy = kinetic + internal + work + dissipated
     return RadialSolution(
@@ -731,7 +757,7 @@ def converged_collapse_time(
         Largest mesh tried (default :data:`MAX_CELLS`).
     **kwargs
         Passed on to :func:`compressible_collapse` (``p_b``, ``grading``,
-        ``q_quadratic``, ``q_linear``).
+        ``q_quadratic``, ``q_linear``, ``geometry``, ``outer``).
 
     Returns
     -------

@@ -28,7 +28,8 @@ from sphmpi.numerics.integrator import reflect_at_plane
 from sphmpi.numerics.neighbours import NeighbourList
 from sphmpi.numerics.wall import AdamiWall
 from sphmpi.parallel.slabs import SlabDomain
-from sphmpi.scene.boundary import ring_inner_radius, set_farfield_velocity, sink_fit_sums
+from sphmpi.scene.boundary import (outer_flow_fit_sums, ring_inner_radius,
+                                   set_farfield_velocity, set_outer_flow, sink_fit_sums)
 from sphmpi.scene.geometry import SceneGeometry
 from sphmpi.scene.particles import ParticleSet
 
@@ -51,10 +52,13 @@ class BoundaryFixes:
         #: [kg/m^3]: none with sph.wall_tension (the default)
         self.wall_density = (cfg.sph.wall == "dynamic",
                              -math.inf if cfg.sph.wall_tension else cfg.sph.rho0)
-        #: the far-field pressure ring (scene.boundary = "pressure"), moving with the
-        #: flow of a line sink, or of a point sink on the axis in the axisymmetric scene
-        self.ring = cfg.scene.boundary == "pressure"
+        #: the far-field ring (scene.boundary = "pressure" or "unbounded"), moving with
+        #: the flow of a line sink, or of a point sink on the axis in the axisymmetric scene
+        self.ring = cfg.scene.boundary in ("pressure", "unbounded")
+        #: the ring as the boundary of the unbounded outer flow (scene.boundary)
+        self.unbounded = cfg.scene.boundary == "unbounded"
         self.spherical_sink = cfg.axisymmetric
+        self.p_inf, self.rho0, self.b = cfg.scene.p_inf, cfg.sph.rho0, b
         #: inner radius [m] of the far-field ring (pressure boundary), set with the
         #: next step at the end of each step (Stepper._reduce_step_end)
         self.ring_inner_radius = math.inf
@@ -87,20 +91,35 @@ class BoundaryFixes:
         the step's last reduction takes the minimum over ranks."""
         return ring_inner_radius(ps.x, ps.y, ps.kind, ps.n_local) if self.ring else math.inf
 
-    def update_farfield(self, ps: ParticleSet) -> None:
-        """The far-field ring's velocities: a sink of the strength fitted to the band of
-        liquid just inside the ring (one reduction, SUM)."""
+    def update_farfield(self, ps: ParticleSet, dt: float, q: float) -> float:
+        """The far-field ring's velocities (and with the unbounded outer flow its
+        densities) at the end of a step of dt [s]; returns the sink strength Q [m^2/s
+        planar, m^3/s axisymmetric] for the next step. With "pressure" Q is the one
+        fitted to the band of liquid just inside the ring, with "unbounded" the
+        ``q`` of this step advanced by dt dQ/dt, dQ/dt fitted to the band's
+        pressures (scene.boundary). One reduction (SUM)."""
         if not self.ring:
-            return
+            return q
         geo = self.geo
         r_out = min(self.ring_inner_radius, geo.liquid_radius)  # from _reduce_step_end
+        r_in = r_out - geo.max_support
         spherical = self.spherical_sink
-        num, den = sink_fit_sums(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local,
-                                 r_out - geo.max_support, r_out, geo.image_y, geo.has_wall,
-                                 spherical)
+        if self.unbounded:
+            num, den = outer_flow_fit_sums(ps.x, ps.y, ps.p, ps.kind, ps.n_local, r_in, r_out,
+                                           geo.image_y, geo.has_wall, q, self.p_inf,
+                                           self.rho0)
+        else:
+            num, den = sink_fit_sums(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local, r_in,
+                                     r_out, geo.image_y, geo.has_wall, spherical)
         sums = self._sums
         sums[0], sums[1] = num, den
         num, den = self.domain.reduce_in_place(sums, MPI.SUM)
-        q = num / den if den > 0 else 0.0
-        set_farfield_velocity(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local, q,
-                              geo.image_y, geo.has_wall, spherical)
+        fitted = num / den if den > 0 else 0.0
+        if not self.unbounded:
+            set_farfield_velocity(ps.x, ps.y, ps.vx, ps.vy, ps.kind, ps.n_local, fitted,
+                                  geo.image_y, geo.has_wall, spherical)
+            return fitted
+        q += dt * fitted
+        set_outer_flow(ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.kind, ps.n_local, q, fitted,
+                       geo.image_y, geo.has_wall, self.p_inf, self.rho0, self.b)
+        return q

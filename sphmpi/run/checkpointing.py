@@ -58,6 +58,7 @@ def gather_checkpoint(cfg: Config, ps: ParticleSet, domain: SlabDomain, recorder
              "initial_void_volume": st.initial_void_volume, **recorder.wall_load.state(),
              "earlier_wall_seconds": st.earlier_wall_seconds + loop_seconds,
              "n_rebuilds": st.n_rebuilds, "n_rebalances": dom.n_rebalances,
+             "sink_strength": st.sink_strength,
              "work_shares": dom.shares.tolist(),
              "n_particles": counts[0], "n_liquid": counts[1],
              "version": __version__}
@@ -103,6 +104,7 @@ def restore_checkpoint(ck: Checkpoint, domain: SlabDomain) -> Restored:
                   wall_profile=list(ck.series["wall_pressure_profile"]),
                   earlier_wall_seconds=float(s.get("earlier_wall_seconds", 0.0)),
                   n_rebuilds=int(s["n_rebuilds"]),
+                  sink_strength=float(s.get("sink_strength", 0.0)),
                   series={k: [float(v) for v in ck.series[k]] for k in SERIES})
     dom.n_rebalances = int(s["n_rebalances"])
     if same_layout:

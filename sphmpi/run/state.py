@@ -27,6 +27,9 @@ class RunState:
     #: the first record's void volume [m^3] (axisymmetric scene; NaN planar)
     initial_void_volume: float = math.nan
     n_rebuilds: int = 0
+    #: the far-field sink's strength Q [m^2/s planar, m^3/s axisymmetric]: a state of
+    #: the run with scene.boundary = "unbounded" (run.boundaries), else the last fit
+    sink_strength: float = 0.0
     collapse_time: float = math.nan
     #: loop wall time [s] of the earlier processes of a resumed run (checkpointed)
     earlier_wall_seconds: float = 0.0

@@ -396,7 +396,7 @@ class Stepper:
         timers.lap("integrate")
         next_dt = self._reduce_step_end()
         timers.lap("time_step")
-        fixes.update_farfield(ps)
+        st.sink_strength = fixes.update_farfield(ps, dt, st.sink_strength)
         st.step += 1
         st.time += dt
         st.dt = next_dt
