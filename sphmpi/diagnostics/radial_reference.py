@@ -502,10 +502,15 @@ _GEOMETRY = {"planar": (math.pi, 2), "spherical": (4.0 * math.pi / 3.0, 3)}
 
 def _check_collapse_ranges(r0: float, r_s: float, p_inf: float, p_b: float, b: float,
                            stop_fraction: float, cfl: float, q_quadratic: float,
-                           q_linear: float, geometry: str) -> None:
+                           q_linear: float, geometry: str, outer: str) -> None:
     """Raise ValueError (one line naming the input) if the collapse set-up is unphysical."""
     if not isinstance(geometry, str) or geometry not in _GEOMETRY:
         raise ValueError(f"geometry must be one of {tuple(_GEOMETRY)}, got {geometry!r}")
+    if outer not in ("pressure", "unbounded"):
+        raise ValueError(f'outer must be "pressure" or "unbounded", got {outer!r}')
+    if outer == "unbounded" and geometry != "spherical":
+        raise ValueError('outer = "unbounded" needs geometry = "spherical": the flow of a '
+                         "line sink has no finite energy in an unbounded liquid")
     if not (math.isfinite(p_inf) and math.isfinite(p_b)):
         raise ValueError(f"p_inf and p_b must be finite, got p_inf={p_inf!r}, p_b={p_b!r}")
     if p_inf <= p_b:
@@ -604,6 +609,24 @@ def _boundary_work(r_in: float, r_out: float, r0: float, r_s: float, p_inf: floa
             - p_b * math.pi * (r_in ** 2 - r0 * r0))
 
 
+def _energy_error(r: np.ndarray, u: np.ndarray, m: np.ndarray, node_mass: np.ndarray,
+                  rho: np.ndarray, rho_init: float, rho0: float, b: float, added_mass: float,
+                  r0: float, r_s: float, p_inf: float, p_b: float, geometry: str,
+                  dissipated: float) -> float:
+    """Energy balance of the final state, relative to its kinetic energy (dimensionless).
+
+    Kinetic + internal energy + work done on the boundaries + viscous dissipation is
+    zero for an exact solution; ``added_mass * R_out^3 u_out^2 / 2`` is the kinetic
+    energy of the outer flow of an unbounded liquid (zero with a pressure boundary).
+    """
+    kinetic = 0.5 * float(np.sum(node_mass * u * u))
+    kinetic += 0.5 * added_mass * r[-1] ** 3 * u[-1] ** 2
+    internal = float(np.sum(m * _internal_energy(rho, rho_init, rho0, b)))
+    work = _boundary_work(r[0], r[-1], r0, r_s, p_inf, p_b, geometry)
+    energy = kinetic + internal + work + dissipated
+    return float(abs(energy) / kinetic if kinetic > 0.0 else math.inf)
+
+
 def compressible_collapse(
     cavity_radius: float,
     p_inf: float,
@@ -650,21 +673,19 @@ def compressible_collapse(
     q_quadratic, q_linear : float, optional
         Coefficients of the quadratic and linear artificial viscosity
         (dimensionless, >= 0; defaults 1 and :data:`DEFAULT_Q_LINEAR` = 0.1).
-        With ``q_linear = 0`` the collapse time converges at second order but
-        the wall velocity carries grid-scale ringing of ~0.2 ``P_inf / (rho c)``
-        excited by the discontinuous start; ``0.1`` removes it at a cost of
-        ~1e-5 (relative) in the collapse time at 400-3200 cells.
+        With ``q_linear = 0`` the wall velocity carries grid-scale ringing of
+        ~0.2 ``P_inf / (rho c)`` excited by the discontinuous start; ``0.1`` removes
+        it at a cost of ~1e-5 (relative) in the collapse time at 400-3200 cells.
     geometry : str, optional
         ``"planar"`` (the cylindrical cavity of the 2D scene, per unit length)
         or ``"spherical"`` (the axisymmetric scene's cavity); default
         ``"planar"``.
     outer : str, optional
-        ``"pressure"`` (default): the outer material surface is held at ``P_inf``
-        (sphmpi's ``scene.boundary = "pressure"``). ``"unbounded"`` (spherical
-        only): it is the boundary of the incompressible flow of the unbounded
-        liquid beyond it, at rest and at ``P_inf`` far away (sphmpi's
-        ``scene.boundary = "unbounded"``); that flow adds its kinetic energy
-        ``2 pi rho0 R_out^3 u_out^2`` to the energy balance.
+        ``"pressure"`` (default): the outer material surface is held at ``P_inf``.
+        ``"unbounded"`` (spherical only): it bounds the incompressible flow of an
+        unbounded liquid, at rest and at ``P_inf`` far away, whose kinetic energy
+        ``2 pi rho0 R_out^3 u_out^2`` enters the energy balance. These are
+        sphmpi's ``scene.boundary`` values of the same names.
 
     Returns
     -------
@@ -678,23 +699,14 @@ def compressible_collapse(
     RuntimeError
         If the mesh tangles or the step cap is reached before the collapse.
     """
-    r0 = _check_positive("cavity_radius", cavity_radius)
-    r_s = _check_positive("r_outer", r_outer)
-    rho0 = _check_positive("rho0", rho0)
-    c0 = _check_positive("c0", c0)
-    cfl = _check_positive("cfl", cfl)
-    grading = _check_positive("grading", grading)
-    p_inf = float(p_inf)
-    p_b = float(p_b)
+    r0, r_s, rho0, c0, cfl, grading = (_check_positive(name, value) for name, value in (
+        ("cavity_radius", cavity_radius), ("r_outer", r_outer), ("rho0", rho0), ("c0", c0),
+        ("cfl", cfl), ("grading", grading)))
+    p_inf, p_b = float(p_inf), float(p_b)
     b = tait_b(rho0, c0)
     _check_collapse_ranges(r0, r_s, p_inf, p_b, b, stop_fraction, cfl, q_quadratic, q_linear,
-                           geometry)
+                           geometry, outer)
     n = DEFAULT_CELLS if cells is None else _check_cells(cells)
-    if outer not in ("pressure", "unbounded"):
-        raise ValueError(f'outer must be "pressure" or "unbounded", got {outer!r}')
-    if outer == "unbounded" and geometry != "spherical":
-        raise ValueError('outer = "unbounded" needs geometry = "spherical": the flow of a '
-                         "line sink has no finite energy in an unbounded liquid")
     added_mass = 4.0 * math.pi * rho0 if outer == "unbounded" else 0.0
 
     rho_init = float(tait_density(p_inf, rho0, c0))
@@ -706,17 +718,14 @@ def compressible_collapse(
 
     factor, power = _GEOMETRY[geometry]
     rho = m / (factor * (r[1:] ** power - r[:-1] ** power))
-    kinetic = 0.5 * float(np.sum(node_mass * u * u))
-    internal = float(np.sum(m * _internal_energy(rho, rho_init, rho0, b)))
-    kinetic += 0.5 * added_mass * r[-1] ** 3 * u[-1] ** 2  # the outer flow's
-    work = _boundary_work(r[0], r[-1], r0, r_s, p_inf, p_b, geometry)
-    energy = kinetic + internal + work + dissipated
+    energy_error = _energy_error(r, u, m, node_mass, rho, rho_init, rho0, b, added_mass,
+                                 r0, r_s, p_inf, p_b, geometry, dissipated)
     return RadialSolution(
         time=time, radius=radius, velocity=velocity, collapse_time=t_cross, cells=n,
         steps=steps, cavity_radius=r0, outer_radius=r_s, p_inf=p_inf,
         initial_density=rho_init, node_radius=r.copy(), node_velocity=u.copy(), cell_mass=m,
         cell_density=rho, cell_pressure=b * ((rho / rho0) ** 7 - 1.0), state_time=state_time,
-        energy_error=float(abs(energy) / kinetic if kinetic > 0.0 else math.inf),
+        energy_error=energy_error,
         dissipated_energy=float(dissipated), geometry=geometry)
 
 
