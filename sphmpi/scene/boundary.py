@@ -77,6 +77,14 @@ def _sink_field(x: float, y: float, image_y: float, has_image: bool,
     return s * gx, s * gy
 
 
+@njit(cache=True, inline="always")
+def _in_liquid_band(x: float, y: float, kind: int, ri2: float, ro2: float) -> bool:
+    """True for a liquid particle at (x, y) [m] with r_inner^2 < r^2 < r_outer^2 [m^2]:
+    the band of liquid whose flow sets the outer boundary's sink."""
+    r2 = x * x + y * y
+    return kind == LIQUID and ri2 < r2 < ro2
+
+
 @njit(cache=True)
 def sink_fit_sums(x, y, vx, vy, kind, n, r_inner, r_outer, image_y, has_image,
                   spherical=False):
@@ -87,10 +95,7 @@ def sink_fit_sums(x, y, vx, vy, kind, n, r_inner, r_outer, image_y, has_image,
     ri2 = r_inner * r_inner
     ro2 = r_outer * r_outer
     for i in range(n):
-        if kind[i] != LIQUID:
-            continue
-        r2 = x[i] * x[i] + y[i] * y[i]
-        if r2 <= ri2 or r2 >= ro2:
+        if not _in_liquid_band(x[i], y[i], kind[i], ri2, ro2):
             continue
         gx, gy = _sink_field(x[i], y[i], image_y, has_image, spherical)
         num += vx[i] * gx + vy[i] * gy
@@ -141,10 +146,7 @@ def outer_flow_fit_sums(x, y, p, kind, n, r_inner, r_outer, image_y, has_image, 
     ri2 = r_inner * r_inner
     ro2 = r_outer * r_outer
     for i in range(n):
-        if kind[i] != LIQUID:
-            continue
-        r2 = x[i] * x[i] + y[i] * y[i]
-        if r2 <= ri2 or r2 >= ro2:
+        if not _in_liquid_band(x[i], y[i], kind[i], ri2, ro2):
             continue
         gx, gy = _sink_field(x[i], y[i], image_y, has_image, True)
         phi = _point_sink_potential(x[i], y[i], image_y, has_image)
