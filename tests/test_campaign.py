@@ -375,7 +375,7 @@ def _expected_id(layers: dict) -> str:
         cfg["sph"].pop("tension")
     if cfg["sph"]["vapour_pressure"] == 2.34e3:
         cfg["sph"].pop("vapour_pressure")
-    cfg["sph"]["skin"] = 0.3  # an order-only key, at its canonical value (the old default)
+    cfg["sph"]["skin"] = 0.3  # an order-only key, at its canonical value
     cfg["parallel"].pop("balance")  # order-only and added later: absent whatever its value
     text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:10]
@@ -386,7 +386,7 @@ def test_no_variant_means_one_default_variant_same_names_and_ids() -> None:
     camp = parse_campaign(text)
     assert camp.variant_names == ("default",)
     assert {c.variant for c in camp.cases} == {"default"}
-    # ids are the hash of the resolved configuration alone, as before the variant axis
+    # with no variant axis, ids are the hash of the resolved configuration alone
     for case in camp.cases:
         want = _expected_id({"scene": {"liquid_radius": 3.0, "standoff": case.standoff,
                                        "p_inf": case.p_inf, "resolution": case.resolution}})

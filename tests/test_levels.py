@@ -436,8 +436,8 @@ def test_snapshots_carry_the_smoothing_length(tmp_path) -> None:
 
 
 @pytest.mark.parametrize(("levels", "gap_in_skins", "move_in_skins", "cell_side"), [
-    # a pair of fine particles in cells two apart on a grid of side support + 2 skins
-    # (the old one): one of support + 2 max_motion must hold them in adjacent cells
+    # a pair of fine particles in cells two apart on a grid of side support + 2 skins:
+    # one of support + 2 max_motion must hold them in adjacent cells
     (0, 2.5, 1.5, SUPPORT + 2 * SKIN),
     # the same for two coarse particles (supports 2 SUPPORT), on cells of side
     # 2 SUPPORT + 2 skins

@@ -56,7 +56,7 @@ def held_particles_check(sim, lookahead_dt: float | None = None) -> bool:
 
 def compare(scene: str, tmp: str) -> dict:
     """Advance the scene STEPS steps with the look-ahead, without it (every step
-    checked at its end, as before the look-ahead) and with the reference check of
+    checked at its end) and with the reference check of
     the held particles; the differences, over all ranks."""
     from mpi4py import MPI
 

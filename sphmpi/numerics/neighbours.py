@@ -636,7 +636,7 @@ def max_displacement2(x: np.ndarray, y: np.ndarray, xb: np.ndarray, yb: np.ndarr
     Four independent running maxima (particles i = 0, 1, 2, 3 mod 4) merged at the
     end: a single running maximum is a compare-select chain, one element per ~4
     cycles; four chains run 2x faster. The maximum is exact in any order, so the
-    result is identical (NaNs are skipped, as before).
+    result is identical (NaNs are skipped).
     """
     b0 = 0.0
     b1 = 0.0

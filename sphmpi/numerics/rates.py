@@ -266,7 +266,7 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     Monaghan term sees only the wall-normal (+y) relative velocity, so it acts
     on approach to the wall but not on sliding along it. The continuity
     equation keeps the full relative velocity. Omitted (None), the branch is
-    compiled out: the other wall options run the same code as before.
+    compiled out for the other wall options.
     ``continuity = False`` leaves drho at 0, ``momentum = False`` leaves ax, ay
     untouched: the symplectic integrator (numerics.integrator) evaluates the
     continuity equation alone at the midpoint of the step and the momentum
@@ -277,7 +277,7 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     h_ij = h PAIR_CLASS_SCALE[t] (physics.kernels), with its support, viscosity
     and diffusion constants, ``class_constants`` (``pair_class_constants`` of the
     same arguments); ``h`` and ``support`` are those of level 0. None compiles the
-    lookup out: one level runs the same code as before levels.
+    lookup out: one level runs the plain single-level loop.
     Hot-loop choices, each measured (docs/design-notes.md, 'Pair loop'): the pair index k runs
     unsigned (no negative-index wrap-around code; pair_j is unsigned too),
     error_model="numpy", 1/h and the kernel and viscosity constants hoisted, one

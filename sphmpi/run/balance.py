@@ -71,7 +71,7 @@ class BalanceWindow:
 
     def accrue(self, work_per_step: float, step: int) -> float:
         """Add the work of the steps since work_step, each ``work_per_step`` [pairs]
-        (the list's until now), to the window's up to ``step``; returns the window's
+        (the current list's), to the window's up to ``step``; returns the window's
         [pair-steps]."""
         self.window_work += work_per_step * (step - self.work_step)
         self.work_step = step
@@ -88,7 +88,7 @@ class BalanceWindow:
         recut = self.domain.rebalance_if_needed(ps, work, measured)
         if recut or measured:
             self.start(step)
-            self.excess_paid = 0.0  # the waits that the old cuts made
+            self.excess_paid = 0.0  # the waits that the previous cuts made
         return recut
 
     def steps_left(self, step: int) -> int | None:
