@@ -30,6 +30,8 @@ HISTORY_PATTERNS = [
     re.compile(r"\bNOTES\s+(item\s+)?\d", re.IGNORECASE),
     re.compile(r"\bissues?\s+\d", re.IGNORECASE),
     re.compile(r"\bthe\s+default\s+until\b", re.IGNORECASE),
+    re.compile(r"\bas\s+before\b", re.IGNORECASE),
+    re.compile(r"\bthe\s+old\s+default\b", re.IGNORECASE),
 ]
 
 #: legitimate uses of "session": a POSIX process session (setsid, start_new_session)
@@ -72,6 +74,8 @@ def test_the_patterns_catch_history_and_spare_process_sessions() -> None:
     assert history_hits("(NOTES" " 29)")
     assert history_hits("asked for by issue" " 6")
     assert history_hits("the predictor, the default" " until then")
+    assert history_hits("runs the same code as" " before")
+    assert history_hits("at its canonical value (the old" " default)")
     assert not history_hits("subprocess.Popen(cmd, start_new_session=True)")
     assert not history_hits("starts every case in a new session (setsid)")
     assert not history_hits("this test session has imported scipy.linalg")
