@@ -99,10 +99,15 @@ def test_pick_frames_spreads_distinct_frames() -> None:
 
 
 def test_free_collapse_without_snapshots(runs) -> None:
-    _, panels = run_figure(runs["free"])
+    fig, panels = run_figure(runs["free"])
     assert "centre probe" in _line(panels["pressure"], "probe_pressure").get_label()
     [note] = panels["frames"]
     assert "output.snapshot_every" in note.texts[0].get_text()
+    # the note is a strip under the panels, not a row of the frames' height
+    note_height = note.get_position().height
+    assert note_height < 0.2 * panels["radius"].get_position().height
+    with_frames, _ = run_figure(runs["wall"])
+    assert fig.get_figheight() < with_frames.get_figheight()
 
 
 def test_title_names_the_commit_that_ran_the_run(runs) -> None:

@@ -148,12 +148,10 @@ def _title(cfg: Config, summary: dict[str, Any]) -> str:
     return "\n".join((scene, method, textwrap.fill(result, TITLE_WIDTH)))
 
 
-def _frame_strip(fig: "Figure", spec: Any, run_dir: Path, cfg: Config,
+def _frame_strip(fig: "Figure", spec: Any, frames: list[tuple[float, Path]], cfg: Config,
                  summary: dict[str, Any]) -> list["Axes"]:
-    """Panel (d): the particle frames side by side and their pressure colour bar."""
-    from .outlines import snapshot_frames
-
-    frames = snapshot_frames(run_dir)
+    """Panel (d): the particle ``frames`` ((time [s], file) of the run's snapshots)
+    side by side and their pressure colour bar, or a one-line note without them."""
     if not frames:
         ax = fig.add_subplot(spec)
         ax.set_axis_off()
@@ -245,6 +243,8 @@ def run_figure(run_dir: str | Path) -> tuple["Figure", dict[str, Any]]:
     from sphmpi.diagnostics.rayleigh_plesset import solve_rayleigh_plesset
     from sphmpi.io import read_summary
 
+    from .outlines import snapshot_frames
+
     run_dir = Path(run_dir)
     if not (run_dir / "summary.json").is_file():
         raise ConfigError(f"'{run_dir}' has no summary.json: not a finished sphmpi run")
@@ -255,8 +255,11 @@ def run_figure(run_dir: str | Path) -> tuple["Figure", dict[str, Any]]:
     s = cfg.scene
     t_us = series["time"].values * 1e6
     plt = pyplot()
-    fig = plt.figure(figsize=(15, 8.5))
-    rows = fig.add_gridspec(2, 1, height_ratios=[1.0, 0.8], hspace=0.25)
+    frames = snapshot_frames(run_dir)
+    # without frames panel (d) is a one-line note: a short strip, not an empty row
+    fig = plt.figure(figsize=(15, 8.5) if frames else (15, 5.6))
+    rows = fig.add_gridspec(2, 1, height_ratios=[1.0, 0.8] if frames else [1.0, 0.12],
+                            hspace=0.25)
     top = rows[0].subgridspec(1, 3, wspace=0.28)
     ax_r, ax_p, ax_j = (fig.add_subplot(top[0, k]) for k in range(3))
 
@@ -300,10 +303,10 @@ def run_figure(run_dir: str | Path) -> tuple["Figure", dict[str, Any]]:
         ax.set_xlabel("t [us]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc=where)
-    frames = _frame_strip(fig, rows[1], run_dir, cfg, summary)
+    frame_axes = _frame_strip(fig, rows[1], frames, cfg, summary)
     # anchored at its bottom, above the panel titles: a wrapped status line grows upwards
     fig.suptitle(_title(cfg, summary), fontsize=10, y=0.925, va="bottom")
-    return fig, {"radius": ax_r, "pressure": ax_p, "jet": ax_j, "frames": frames}
+    return fig, {"radius": ax_r, "pressure": ax_p, "jet": ax_j, "frames": frame_axes}
 
 
 def draw_run(run_dir: str | Path, png: str | Path | None = None) -> Path:
