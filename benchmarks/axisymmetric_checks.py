@@ -21,7 +21,9 @@ R_S = 5 R0), and writes, per boundary:
   zeta < 0.1 (diagnostics.bubble_references), whose speeds grow as gamma^2. Their weak
   and intermediate jets pierce the bubble in the last phase of the collapse and emerge
   in the rebound, after R_eq = 0.1 R0, so the table also gives the largest jet of the
-  recorded series up to JET_WINDOW t_c, against which Supponen's figure is set.
+  recorded series up to JET_WINDOW t_c, against which Supponen's figure is set;
+- the jet at --jet-standoff by --jet-resolution (in the first --boundary), with the
+  Celik et al. 2008 extrapolation of the three finest grids.
 
     python benchmarks/axisymmetric_checks.py --runs out/axisymmetric \\
         --out benchmarks/results/axisymmetric.md
@@ -40,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from sphmpi.campaign.uncertainty import grid_convergence
 from sphmpi.diagnostics.bubble_references import (SUPPONEN_MAX_ANISOTROPY,
                                                   supponen_anisotropy, supponen_jet_speed)
 from sphmpi.diagnostics.radial_reference import converged_collapse_time
@@ -140,6 +143,45 @@ def wall_table(runs: Path, resolution: int, standoffs: list[str], boundary: str)
     return lines
 
 
+def jet_table(runs: Path, resolutions: list[int], standoff: str, boundary: str) -> list[str]:
+    """The jet at ``standoff`` by resolution against Plesset & Chapman, with the Celik et
+    al. 2008 extrapolation (sphmpi.campaign.uncertainty) of the three finest grids."""
+    unit = math.nan
+    lines = [f"\n### The jet at gamma = {standoff} by resolution\n",
+             "| R0/dL | status | t_c [us] | largest jet to t_c [m/s] | / sqrt(P_inf/rho) | "
+             f"Plesset & Chapman | largest jet to {JET_WINDOW:g} t_c [m/s] | "
+             "/ sqrt(P_inf/rho) | steps | loop [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    pc = PLESSET_CHAPMAN.get(float(standoff))
+    to_tc = []
+    for res in resolutions:
+        s, t, _, jet = load(case_dir(runs, res, standoff, boundary))
+        tc, v = s["collapse_time"], s["max_jet_speed"]
+        unit = math.sqrt(s["config"]["scene"]["p_inf"] / s["config"]["sph"]["rho0"])
+        if not tc:
+            lines.append(f"| {res} | {s['status']} | no collapse | | | | | | | |")
+            to_tc.append(math.nan)
+            continue
+        late = float(np.nanmax(jet[t <= JET_WINDOW * tc]))
+        pc_text = f"{pc:g} ({v / unit / pc - 1:+.0%})" if pc else "-"
+        lines.append(f"| {res} | {s['status']} | {tc * 1e6:.4f} | {v:.0f} | {v / unit:.2f} | "
+                     f"{pc_text} | {late:.0f} | {late / unit:.2f} | {s['n_steps']} | "
+                     f"{s['wall_seconds']:.1f} |")
+        to_tc.append(v)
+    gc = grid_convergence([1.0 / r for r in resolutions], to_tc)
+    if gc.flag == "converged":
+        pc_text = f", {gc.extrapolated / unit / pc - 1:+.0%} against Plesset & Chapman" if pc \
+            else ""
+        lines.append(f"\nThe jet to t_c on the three finest grids (Celik et al. 2008): "
+                     f"apparent order {gc.order:.2f}, extrapolated {gc.extrapolated:.0f} m/s "
+                     f"= {gc.extrapolated / unit:.2f} sqrt(P_inf/rho){pc_text}; GCI "
+                     f"{gc.gci:.1%}.")
+    else:
+        lines.append(f"\nThe jet to t_c on the three finest grids has no extrapolation: "
+                     f"{gc.flag}.")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=Path, default=Path("out/axisymmetric"))
@@ -149,11 +191,17 @@ def main() -> None:
     ap.add_argument("--wall-resolution", type=int, nargs="+", default=[40, 80])
     ap.add_argument("--boundary", nargs="+", choices=tuple(P_INF_AT),
                     default=["unbounded", "pressure"])
+    ap.add_argument("--jet-resolution", type=int, nargs="*", default=[40, 80, 160],
+                    help="resolutions of the jet table at --jet-standoff, in the first "
+                         "--boundary only (empty: no table)")
+    ap.add_argument("--jet-standoff", default="1.5")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args()
     cases = [(r, g, b) for b in a.boundary
              for r, g in ([(r, "none") for r in sorted(set(a.resolution) | set(a.wall_resolution))]
                           + [(r, g) for r in a.wall_resolution for g in a.standoff])]
+    cases += [(r, a.jet_standoff, a.boundary[0]) for r in a.jet_resolution
+              if (r, a.jet_standoff, a.boundary[0]) not in cases]
     with ThreadPoolExecutor(a.jobs) as pool:
         list(pool.map(lambda c: run_case(a.runs, *c), cases))
     commits = sorted({json.loads((case_dir(a.runs, *c) / "summary.json").read_text())
@@ -169,6 +217,8 @@ def main() -> None:
                   *free_table(a.runs, a.resolution, b),
                   *(line for r in a.wall_resolution
                     for line in wall_table(a.runs, r, a.standoff, b))]
+        if b == a.boundary[0] and len(a.jet_resolution) >= 1:
+            lines += jet_table(a.runs, sorted(a.jet_resolution), a.jet_standoff, b)
     lines += ["", f"Runs of sphmpi commit(s): {', '.join(commits)}."]
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text("\n".join(lines) + "\n")
