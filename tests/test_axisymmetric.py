@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from sphmpi.config import ConfigError, load_config
 from sphmpi.numerics.rates import compute_rates, update_eos
-from sphmpi.physics.axisymmetric import (AXIS_BLEND, AXIS_MIN_RADIUS, add_hoop_divergence,
+from sphmpi.physics.axisymmetric import (AXIS_BLEND, AXIS_MIN_RADIUS, apply_hoop_divergence,
                                          masses_per_radian, promote_diluted, ring_masses)
 from sphmpi.physics.kernels import WENDLAND_C2, lattice_gradient_factor
 
@@ -56,14 +56,15 @@ def block_with_axis_images(vx, vy, pob2=None):
     ax, ay, drho = np.zeros(2 * n), np.zeros(2 * n), np.zeros(2 * n)
     pair_j = pairs[:, 1].astype(np.uint32)
     grad_scale = 1.0 / lattice_gradient_factor("wendland_c2", 1.3)
-    compute_rates(x, y, u, v, rho, b2, cs, mu, start, pair_j, 2 * n, WENDLAND_C2, H, SUPPORT,
-                  0.1, 0.01, ax, ay, drho, grad_scale, 0.0, None, True, True, None, None, False)
-    planar = drho[:n].copy()
     # the owned particles first: the list's rows i >= n (the images) are empty, as the
     # solver's half list has none for ghosts
     start[n + 1:] = start[n]
-    add_hoop_divergence(drho, x, y, u, rho, mu, start, pair_j, 2 * n, n, WENDLAND_C2, H,
-                        SUPPORT, grad_scale, AXIS_BLEND * H, np.empty(2 * n), np.empty(2 * n))
+    hoop, dvr = np.empty(2 * n), np.empty(2 * n)
+    compute_rates(x, y, u, v, rho, b2, cs, mu, start, pair_j, 2 * n, WENDLAND_C2, H, SUPPORT,
+                  0.1, 0.01, ax, ay, drho, grad_scale, 0.0, None, True, True, None, None, False,
+                  hoop, dvr)
+    planar = drho[:n].copy()
+    apply_hoop_divergence(drho, x, rho, hoop, dvr, n, AXIS_BLEND * H)
     # rows away from the block's edges; every column from the axis on
     inner = (y0 > 100e-6 + 4 * DL) & (y0 < 100e-6 + 20 * DL) & (x0 < 12 * DL)
     return x0, y0, u[:n], planar, drho[:n], ax[:n], ay[:n], inner

@@ -19,6 +19,7 @@ from collections import deque
 import numpy as np
 from numba import njit
 
+from sphmpi.physics.axisymmetric import hoop_pair_terms
 from sphmpi.physics.eos import liquid_pressure, tait_sound_speed
 from sphmpi.physics.kernels import (PAIR_CLASS_SCALE, kernel_dwdr_over_r_pre,
                                     kernel_gradient_constants)
@@ -146,13 +147,17 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   free_slip_kind: np.ndarray | None = None, continuity: bool = True,
                   momentum: bool = True, level: np.ndarray | None = None,
                   class_constants: np.ndarray | None = None,
-                  skip_skin: bool = True) -> None:
+                  skip_skin: bool = True, hoop: np.ndarray | None = None,
+                  dvr: np.ndarray | None = None) -> None:
     """The pair loop of ``compute_rates`` (inlined there, with the flags constant)."""
     for i in range(n_total):
         if momentum:
             ax[i] = 0.0
             ay[i] = 0.0
         drho[i] = 0.0
+        if continuity and hoop is not None:
+            hoop[i] = 0.0
+            dvr[i] = 0.0
     s2 = support * support
     inv_h, cf = kernel_gradient_constants(kernel_code, h)
     cf *= grad_scale
@@ -168,6 +173,7 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     lvi = 0
     s2p, inv_hp, cfp, alpha_hp, eps_h2p, delta_hcp = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
     s2i, inv_hi, cfi, alpha_hi, eps_h2i, delta_hci = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
+    vol_i = wi = hoop_i = dvr_i = 0.0
     for i in range(n_total):
         xi = x[i]
         yi = y[i]
@@ -185,6 +191,11 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
         axi = 0.0
         ayi = 0.0
         dri = 0.0
+        if continuity and hoop is not None:
+            vol_i = mi / rhoi
+            wi = vol_i * vxi
+            hoop_i = 0.0
+            dvr_i = 0.0
         for k in range(np.uint64(pair_start[i]), np.uint64(pair_start[i + 1])):
             j = pair_j[k]
             dx = xi - x[j]
@@ -210,6 +221,13 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                                            eps_h2p)
                 dri += d_i
                 drho[j] += d_j
+                if hoop is not None:
+                    vol_j = mj / rho[j]
+                    h_i, h_j, g = hoop_pair_terms(dx, f, vxi, vx[j], wi, vol_j)
+                    hoop_i += h_i
+                    hoop[j] += h_j
+                    dvr_i += vol_j * g
+                    dvr[j] += vol_i * g
             if momentum:
                 vdotr_visc = vdotr
                 if free_slip_kind is not None:
@@ -228,6 +246,9 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
             ax[i] += axi
             ay[i] += ayi
         drho[i] += dri
+        if continuity and hoop is not None:
+            hoop[i] += hoop_i
+            dvr[i] += dvr_i
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
@@ -240,7 +261,8 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                   free_slip_kind: np.ndarray | None = None, continuity: bool = True,
                   momentum: bool = True, level: np.ndarray | None = None,
                   class_constants: np.ndarray | None = None,
-                  skip_skin: bool = True) -> None:
+                  skip_skin: bool = True, hoop: np.ndarray | None = None,
+                  dvr: np.ndarray | None = None) -> None:
     """Accumulate ax, ay [m/s^2] and drho [kg m^-3 s^-1] over the half list.
 
     For each listed pair (i, j) with r = |x_i - x_j| < support, F = (dW/dr)/r:
@@ -272,6 +294,13 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     continuity equation alone at the midpoint of the step and the momentum
     equation alone at its end (see the last paragraph for how the flags are used).
 
+    ``hoop`` and ``dvr`` (scratch arrays (>= n_total,), or None) make the continuity
+    pass also sum the axisymmetric scene's hoop terms over the same pairs, r_i
+    <v_r / r>_i [m/s] and (dv_r/dr)_i [1/s] (physics.axisymmetric.hoop_pair_terms, with
+    ``m`` the masses per radian and ``vx`` the radial velocity), for
+    ``apply_hoop_divergence`` to turn into the density rate: the pairs, their distances
+    and kernel gradients are loaded once for both sums. None compiles the sums out.
+
     ``level`` (the particles' resolution levels, or None for one level) gives
     each pair the mean smoothing length of its class t = level_i + level_j,
     h_ij = h PAIR_CLASS_SCALE[t] (physics.kernels), with its support, viscosity
@@ -301,17 +330,17 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
                     grad_scale, delta_hc, free_slip_kind, True, True, level,
-                    class_constants, skip_skin)
+                    class_constants, skip_skin, hoop, dvr)
     elif continuity:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
                     grad_scale, delta_hc, free_slip_kind, True, False, level,
-                    class_constants, skip_skin)
+                    class_constants, skip_skin, hoop, dvr)
     elif momentum:
         _pair_rates(x, y, vx, vy, rho, pob2, cs, m, pair_start, pair_j, n_total,
                     kernel_code, h, support, alpha, eps, ax, ay, drho,
                     grad_scale, delta_hc, free_slip_kind, False, True, level,
-                    class_constants, skip_skin)
+                    class_constants, skip_skin, hoop, dvr)
     else:  # neither equation: what the loop would do, without a fourth copy of it
         for i in range(n_total):
             drho[i] = 0.0

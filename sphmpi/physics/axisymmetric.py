@@ -45,7 +45,7 @@ spherical collapse ends:
   than ``AXIS_MIN_RADIUS`` dL to the axis is that of one at that distance
   (:func:`masses_per_radian`), and within ``AXIS_BLEND`` h of the axis the hoop term's
   v_r / r gives way to dv_r/dr, its limit on the axis, where v_r is odd
-  (:func:`add_hoop_divergence`).
+  (:func:`apply_hoop_divergence`).
 """
 
 from __future__ import annotations
@@ -55,7 +55,6 @@ import math
 import numpy as np
 from numba import njit
 
-from sphmpi.physics.kernels import kernel_dwdr_over_r_pre, kernel_gradient_constants
 from sphmpi.scene.particles import LIQUID
 
 #: area A = mu / rho [dL^2] above which a liquid particle takes the coarse level's h: low
@@ -129,13 +128,27 @@ def promote_diluted(ring_mass: np.ndarray, x: np.ndarray, rho: np.ndarray, kind:
     return promoted
 
 
+@njit(cache=True, inline="always")
+def hoop_pair_terms(dx: float, f: float, vx_i: float, vx_j: float, wi: float,
+                    vol_j: float) -> tuple[float, float, float]:
+    """One listed pair's share of the hoop sums of :func:`apply_hoop_divergence`.
+
+    ``dx`` = r_i - r_j [m]; ``f`` = (dW/dr)/r of the pair [m^-4] (0 beyond the support);
+    ``vx_i``, ``vx_j`` the radial velocities [m/s]; ``wi`` = V_i v_r,i [m^3/s] and
+    ``vol_j`` = V_j [m^2], with V = mu / rho the particle's area in the (r, z) plane.
+    Returns (the pair's term of r_i <v_r / r>_i [m/s], its term of r_j <v_r / r>_j
+    [m/s], g [m^-2 s^-1]), g = (v_r,j - v_r,i) dW_ij/dr_i, which V_j weighs into
+    (dv_r/dr)_i and V_i into (dv_r/dr)_j. The weight (r_j - r_i) dW_ij/dr_i =
+    -dx^2 (dW/dr)/r is the same for (i, j) and (j, i).
+    """
+    w = -dx * dx * f
+    return w * vol_j * vx_j, w * wi, (vx_j - vx_i) * f * dx
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
-def add_hoop_divergence(drho: np.ndarray, x: np.ndarray, y: np.ndarray, vx: np.ndarray,
-                        rho: np.ndarray, mass_per_radian: np.ndarray, pair_start: np.ndarray,
-                        pair_j: np.ndarray, n_total: int, n_local: int, kernel_code: int,
-                        h: float, support: float, grad_scale: float, r_blend: float,
-                        hoop: np.ndarray, dvr: np.ndarray, level: np.ndarray | None = None,
-                        class_constants: np.ndarray | None = None) -> None:
+def apply_hoop_divergence(drho: np.ndarray, x: np.ndarray, rho: np.ndarray,
+                          hoop: np.ndarray, dvr: np.ndarray, n_local: int,
+                          r_blend: float) -> None:
     """drho[i] -= rho_i <v_r / r>_i [kg m^-3 s^-1] for the owned particles i < n_local:
     the continuity equation's axisymmetric term, added to the planar rate
     -rho (dv_r/dr + dv_z/dz) of the pair sums.
@@ -148,11 +161,11 @@ def add_hoop_divergence(drho: np.ndarray, x: np.ndarray, y: np.ndarray, vx: np.n
 
     V_j = mu_j / rho_j the particle's area [m^2]. The first sum is the planar rate's;
     the second is a kernel average of v_r,j with the weights V_j (r_j - r_i) dW_ij/dr_i
-    >= 0, whose sum is 1 on the lattice with the lattice gradient correction
-    (``grad_scale``): it equals v_r / r for v_r linear in r, and near the axis, where
-    r v_r is even across it, the mirror images complete it. Averaged over the support
-    as the planar rate is, it does not answer to the particle-scale noise of v_r that
-    the particle's own v_r / r would amplify by 1 / r next to the axis.
+    >= 0, whose sum is 1 on the lattice with the lattice gradient correction: it equals
+    v_r / r for v_r linear in r, and near the axis, where r v_r is even across it, the
+    mirror images complete it. Averaged over the support as the planar rate is, it does
+    not answer to the particle-scale noise of v_r that the particle's own v_r / r would
+    amplify by 1 / r next to the axis.
 
     Within ``r_blend`` [m] of the axis the average's 1 / r_i gives way to the limit of
     v_r / r on the axis, dv_r/dr (v_r is odd in r), with the weight w = r_i / r_blend:
@@ -161,49 +174,12 @@ def add_hoop_divergence(drho: np.ndarray, x: np.ndarray, y: np.ndarray, vx: np.n
         (dv_r/dr)_i = sum_j V_j (v_r,j - v_r,i) dW_ij/dr_i,
 
     bounded as r_i -> 0 and, for v_r linear in r, equal to v_r / r at every r_i.
-    ``level`` (None: one level) gives each pair the smoothing length of its class, with
-    ``class_constants`` (numerics.rates.pair_class_constants: support^2, 1/h, gradient
-    constant x grad_scale), as the pair passes do. ``hoop`` and ``dvr`` are scratches
-    (>= n_total,) [1/s]; the half list is that of the pair passes (numerics.neighbours),
-    over the same state (x, y, vx = vxe, rho = rhoe).
+
+    ``hoop`` [m/s] holds r_i <v_r / r>_i and ``dvr`` [1/s] (dv_r/dr)_i, summed over the
+    half list by the continuity pair pass (numerics.rates.compute_rates with ``hoop``
+    and ``dvr``, :func:`hoop_pair_terms` per pair) at the pass's state (x, vx = vxe,
+    rho = rhoe [kg/m^3]).
     """
-    for i in range(n_total):
-        hoop[i] = 0.0
-        dvr[i] = 0.0
-    s2 = support * support
-    inv_h, cf = kernel_gradient_constants(kernel_code, h)
-    cf *= grad_scale
-    for i in range(n_total):
-        xi = x[i]
-        yi = y[i]
-        vol_i = mass_per_radian[i] / rho[i]
-        wi = vol_i * vx[i]
-        acc = 0.0
-        dvr_i = 0.0
-        for k in range(np.uint64(pair_start[i]), np.uint64(pair_start[i + 1])):
-            j = pair_j[k]
-            dx = xi - x[j]
-            dy = yi - y[j]
-            r2 = dx * dx + dy * dy
-            s2p, inv_hp, cfp = s2, inv_h, cf
-            if level is not None:
-                t = level[i] + level[j]
-                s2p, inv_hp, cfp = class_constants[0, t], class_constants[1, t], \
-                    class_constants[2, t]
-            if r2 >= s2p:
-                continue
-            f = kernel_dwdr_over_r_pre(kernel_code, math.sqrt(r2), inv_hp, cfp)
-            # (r_j - r_i) dW_ij/dr_i = -dx^2 (dW/dr)/r, the same for (i, j) and (j, i)
-            w = -dx * dx * f
-            vol_j = mass_per_radian[j] / rho[j]
-            acc += w * vol_j * vx[j]
-            hoop[j] += w * wi
-            # (v_r,j - v_r,i) dW_ij/dr_i, and the same for j's sum
-            g = (vx[j] - vx[i]) * f * dx
-            dvr_i += vol_j * g
-            dvr[j] += vol_i * g
-        hoop[i] += acc
-        dvr[i] += dvr_i
     for i in range(n_local):
         r_i = abs(x[i])
         if r_i < r_blend:

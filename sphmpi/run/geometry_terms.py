@@ -16,10 +16,8 @@ import numpy as np
 
 from sphmpi.config import Config
 from sphmpi.physics.axisymmetric import (AXIS_BLEND, AXIS_MIN_RADIUS, DILUTED_AREA,
-                                         add_hoop_divergence, count_diluted,
+                                         apply_hoop_divergence, count_diluted,
                                          masses_per_radian, promote_diluted)
-from sphmpi.numerics.neighbours import NeighbourList
-from sphmpi.numerics.rates import pair_class_constants
 from sphmpi.scene.geometry import SceneGeometry
 from sphmpi.scene.particles import ParticleSet
 
@@ -38,8 +36,11 @@ class PlanarTerms:
         """The masses of the planar pair sums (n_total,): ps.m."""
         return ps.m
 
-    def add_continuity_terms(self, ps: ParticleSet, nlist: NeighbourList,
-                             geo: SceneGeometry) -> None:
+    def continuity_sums(self, ps: ParticleSet) -> tuple[None, None]:
+        """(None, None): the planar continuity pass sums nothing besides drho."""
+        return None, None
+
+    def add_continuity_terms(self, ps: ParticleSet, geo: SceneGeometry) -> None:
         """None: the planar continuity equation is the pair sums'."""
 
     def levels_due(self, ps: ParticleSet) -> bool:
@@ -74,7 +75,6 @@ class AxisymmetricTerms(PlanarTerms):
         self._hoop = np.empty(0)
         self._dvr = np.empty(0)
         self._dl = cfg.dl
-        self._classes: np.ndarray | None = None
         #: volume [m^3] of the ring each void point's cell sweeps, with the plane y = 0's
         #: half of the scene when it is a mirror
         self._void_ring_volume = (2.0 * math.pi * np.abs(void_x) * void_cell_area
@@ -107,21 +107,22 @@ class AxisymmetricTerms(PlanarTerms):
         return promote_diluted(ps.m, ps.x, ps.rho, ps.kind, ps.level, ps.n_local,
                                DILUTED_AREA * self._dl * self._dl, AXIS_MIN_RADIUS * self._dl)
 
-    def add_continuity_terms(self, ps: ParticleSet, nlist: NeighbourList,
-                             geo: SceneGeometry) -> None:
-        """-rho <v_r / r> into the owned particles' density rate, at the pair pass's
-        state (x, y, vxe, rhoe) and over its Verlet list ``nlist``."""
+    def continuity_sums(self, ps: ParticleSet) -> tuple[np.ndarray, np.ndarray]:
+        """The scratch arrays (n_total,) into which the continuity pair pass sums the
+        hoop terms (numerics.rates.compute_rates' ``hoop`` and ``dvr``), valid until
+        :meth:`add_continuity_terms`."""
         n = ps.n_total
         if len(self._hoop) < n:
             self._hoop = np.empty(n + n // 4)
             self._dvr = np.empty(n + n // 4)
-        if self._classes is None:
-            self._classes = pair_class_constants(geo.kernel_code, geo.h, geo.support, 0.0,
-                                                 0.0, geo.grad_scale, 0.0)
-        add_hoop_divergence(ps.drho, ps.x, ps.y, ps.vxe, ps.rhoe, self._mu, nlist.pair_start,
-                            nlist.pair_j, n, ps.n_local, geo.kernel_code, geo.h, geo.support,
-                            geo.grad_scale, AXIS_BLEND * geo.h, self._hoop, self._dvr,
-                            ps.level if geo.refined else None, self._classes)
+        return self._hoop[:n], self._dvr[:n]
+
+    def add_continuity_terms(self, ps: ParticleSet, geo: SceneGeometry) -> None:
+        """-rho <v_r / r> into the owned particles' density rate, from the hoop sums of
+        the continuity pass just made (:meth:`continuity_sums`) at its state (x, vxe,
+        rhoe)."""
+        apply_hoop_divergence(ps.drho, ps.x, ps.rhoe, self._hoop, self._dvr, ps.n_local,
+                              AXIS_BLEND * geo.h)
 
     def void_volume(self, void: np.ndarray) -> float:
         """Void volume [m^3] of the whole scene: the rings of the void points' cells

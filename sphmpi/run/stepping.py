@@ -192,18 +192,20 @@ class Stepper:
         ps, geo, sph = self.ps, self.geo, self.cfg.sph
         tuner = self._skin_tuners[(continuity, momentum)]
         skip_skin = tuner.choose()
+        terms = self.recorder.terms
+        hoop, dvr = terms.continuity_sums(ps) if continuity else (None, None)
         t0 = wallclock.perf_counter()
         compute_rates(ps.x, ps.y, ps.vxe, ps.vye, ps.rhoe, ps.pob2, ps.cs,
-                      self.recorder.terms.pair_masses(ps),
+                      terms.pair_masses(ps),
                       self.nlist.pair_start, self.nlist.pair_j, ps.n_total, geo.kernel_code,
                       geo.h, geo.support, sph.alpha, sph.viscosity_eps, ps.ax, ps.ay, ps.drho,
                       geo.grad_scale, self._delta_hc,
                       self.fixes.free_slip_kinds(ps),
                       continuity, momentum, ps.level if geo.refined else None,
-                      self._class_constants, skip_skin)
+                      self._class_constants, skip_skin, hoop, dvr)
         tuner.record((wallclock.perf_counter() - t0) / max(self.nlist.n_pairs, 1))
         if continuity:
-            self.recorder.terms.add_continuity_terms(ps, self.nlist, geo)
+            terms.add_continuity_terms(ps, geo)
 
     def _evaluate_rates(self) -> None:
         """EOS (and the Adami wall), then the momentum equation, and with the predictor
