@@ -23,7 +23,9 @@ R_S = 5 R0), and writes, per boundary:
   in the rebound, after R_eq = 0.1 R0, so the table also gives the largest jet of the
   recorded series up to JET_WINDOW t_c, against which Supponen's figure is set;
 - the jet at --jet-standoff by --jet-resolution (in the first --boundary), with the
-  Celik et al. 2008 extrapolation of the three finest grids.
+  Celik et al. 2008 extrapolation of the three finest grids and the largest value the
+  recorded series holds over three successive records (output.every steps apart),
+  which one particle's one-record spike does not reach.
 
     python benchmarks/axisymmetric_checks.py --runs out/axisymmetric \\
         --out benchmarks/results/axisymmetric.md
@@ -150,8 +152,9 @@ def jet_table(runs: Path, resolutions: list[int], standoff: str, boundary: str) 
     lines = [f"\n### The jet at gamma = {standoff} by resolution\n",
              "| R0/dL | status | t_c [us] | largest jet to t_c [m/s] | / sqrt(P_inf/rho) | "
              f"Plesset & Chapman | largest jet to {JET_WINDOW:g} t_c [m/s] | "
-             "/ sqrt(P_inf/rho) | steps | loop [s] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "/ sqrt(P_inf/rho) | largest jet held over 3 records to t_c [m/s] | steps | "
+             "loop [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     pc = PLESSET_CHAPMAN.get(float(standoff))
     to_tc = []
     for res in resolutions:
@@ -159,14 +162,18 @@ def jet_table(runs: Path, resolutions: list[int], standoff: str, boundary: str) 
         tc, v = s["collapse_time"], s["max_jet_speed"]
         unit = math.sqrt(s["config"]["scene"]["p_inf"] / s["config"]["sph"]["rho0"])
         if not tc:
-            lines.append(f"| {res} | {s['status']} | no collapse | | | | | | | |")
+            lines.append(f"| {res} | {s['status']} | no collapse | | | | | | | | |")
             to_tc.append(math.nan)
             continue
         late = float(np.nanmax(jet[t <= JET_WINDOW * tc]))
+        # the smallest of each three successive recorded values: a one-record spike of
+        # one particle's speed does not count
+        upto = jet[t <= tc]
+        held = float(np.nanmax(np.minimum(np.minimum(upto[:-2], upto[1:-1]), upto[2:])))
         pc_text = f"{pc:g} ({v / unit / pc - 1:+.0%})" if pc else "-"
         lines.append(f"| {res} | {s['status']} | {tc * 1e6:.4f} | {v:.0f} | {v / unit:.2f} | "
-                     f"{pc_text} | {late:.0f} | {late / unit:.2f} | {s['n_steps']} | "
-                     f"{s['wall_seconds']:.1f} |")
+                     f"{pc_text} | {late:.0f} | {late / unit:.2f} | {held:.0f} | "
+                     f"{s['n_steps']} | {s['wall_seconds']:.1f} |")
         to_tc.append(v)
     gc = grid_convergence([1.0 / r for r in resolutions], to_tc)
     if gc.flag == "converged":
