@@ -59,7 +59,7 @@ def block_with_axis_images(vx, vy, pob2=None):
     # the owned particles first: the list's rows i >= n (the images) are empty, as the
     # solver's half list has none for ghosts
     start[n + 1:] = start[n]
-    hoop, dvr = np.empty(2 * n), np.empty(2 * n)
+    hoop, dvr = np.zeros(2 * n), np.zeros(2 * n)
     compute_rates(x, y, u, v, rho, b2, cs, mu, start, pair_j, 2 * n, WENDLAND_C2, H, SUPPORT,
                   0.1, 0.01, ax, ay, drho, grad_scale, 0.0, None, True, True, None, None, False,
                   hoop, dvr)

@@ -19,7 +19,7 @@ from collections import deque
 import numpy as np
 from numba import njit
 
-from sphmpi.physics.axisymmetric import hoop_pair_terms
+from sphmpi.physics.axisymmetric import add_hoop_pair
 from sphmpi.physics.eos import liquid_pressure, tait_sound_speed
 from sphmpi.physics.kernels import (PAIR_CLASS_SCALE, kernel_dwdr_over_r_pre,
                                     kernel_gradient_constants)
@@ -152,28 +152,21 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     """The pair loop of ``compute_rates`` (inlined there, with the flags constant)."""
     for i in range(n_total):
         if momentum:
-            ax[i] = 0.0
-            ay[i] = 0.0
+            ax[i] = ay[i] = 0.0
         drho[i] = 0.0
-        if continuity and hoop is not None:
-            hoop[i] = 0.0
-            dvr[i] = 0.0
     s2 = support * support
     inv_h, cf = kernel_gradient_constants(kernel_code, h)
     cf *= grad_scale
     alpha_h = alpha * h
     eps_h2 = eps * h * h
     if level is not None:  # rows of the class constants (views: nothing is allocated)
-        s2_t = class_constants[0]
-        inv_h_t = class_constants[1]
-        cf_t = class_constants[2]
-        alpha_h_t = class_constants[3]
-        eps_h2_t = class_constants[4]
-        delta_hc_t = class_constants[5]
+        s2_t, inv_h_t, cf_t = class_constants[0], class_constants[1], class_constants[2]
+        alpha_h_t, eps_h2_t, delta_hc_t = (class_constants[3], class_constants[4],
+                                           class_constants[5])
     lvi = 0
     s2p, inv_hp, cfp, alpha_hp, eps_h2p, delta_hcp = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
     s2i, inv_hi, cfi, alpha_hi, eps_h2i, delta_hci = s2, inv_h, cf, alpha_h, eps_h2, delta_hc
-    vol_i = wi = hoop_i = dvr_i = 0.0
+    vol_i = wi = 0.0
     for i in range(n_total):
         xi = x[i]
         yi = y[i]
@@ -188,14 +181,10 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
             ti = 2 * lvi  # the class of i's pairs of its own level
             s2i, inv_hi, cfi = s2_t[ti], inv_h_t[ti], cf_t[ti]
             alpha_hi, eps_h2i, delta_hci = alpha_h_t[ti], eps_h2_t[ti], delta_hc_t[ti]
-        axi = 0.0
-        ayi = 0.0
-        dri = 0.0
+        axi = ayi = dri = hoop_i = dvr_i = 0.0
         if continuity and hoop is not None:
             vol_i = mi / rhoi
             wi = vol_i * vxi
-            hoop_i = 0.0
-            dvr_i = 0.0
         for k in range(np.uint64(pair_start[i]), np.uint64(pair_start[i + 1])):
             j = pair_j[k]
             dx = xi - x[j]
@@ -222,12 +211,10 @@ def _pair_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
                 dri += d_i
                 drho[j] += d_j
                 if hoop is not None:
-                    vol_j = mj / rho[j]
-                    h_i, h_j, g = hoop_pair_terms(dx, f, vxi, vx[j], wi, vol_j)
+                    h_i, g_i = add_hoop_pair(hoop, dvr, j, dx, f, vxi, vx[j], wi, vol_i,
+                                             mj / rho[j])
                     hoop_i += h_i
-                    hoop[j] += h_j
-                    dvr_i += vol_j * g
-                    dvr[j] += vol_i * g
+                    dvr_i += g_i
             if momentum:
                 vdotr_visc = vdotr
                 if free_slip_kind is not None:
@@ -294,9 +281,9 @@ def compute_rates(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
     continuity equation alone at the midpoint of the step and the momentum
     equation alone at its end (see the last paragraph for how the flags are used).
 
-    ``hoop`` and ``dvr`` (scratch arrays (>= n_total,), or None) make the continuity
+    ``hoop`` and ``dvr`` (arrays (>= n_total,) of zeros, or None) make the continuity
     pass also sum the axisymmetric scene's hoop terms over the same pairs, r_i
-    <v_r / r>_i [m/s] and (dv_r/dr)_i [1/s] (physics.axisymmetric.hoop_pair_terms, with
+    <v_r / r>_i [m/s] and (dv_r/dr)_i [1/s] (physics.axisymmetric.add_hoop_pair, with
     ``m`` the masses per radian and ``vx`` the radial velocity), for
     ``apply_hoop_divergence`` to turn into the density rate: the pairs, their distances
     and kernel gradients are loaded once for both sums. None compiles the sums out.

@@ -129,20 +129,24 @@ def promote_diluted(ring_mass: np.ndarray, x: np.ndarray, rho: np.ndarray, kind:
 
 
 @njit(cache=True, inline="always")
-def hoop_pair_terms(dx: float, f: float, vx_i: float, vx_j: float, wi: float,
-                    vol_j: float) -> tuple[float, float, float]:
-    """One listed pair's share of the hoop sums of :func:`apply_hoop_divergence`.
+def add_hoop_pair(hoop: np.ndarray, dvr: np.ndarray, j: int, dx: float, f: float,
+                  vx_i: float, vx_j: float, wi: float, vol_i: float,
+                  vol_j: float) -> tuple[float, float]:
+    """One listed pair (i, j) of the hoop sums of :func:`apply_hoop_divergence`: adds
+    j's terms to ``hoop[j]`` [m/s] and ``dvr[j]`` [1/s] and returns i's.
 
     ``dx`` = r_i - r_j [m]; ``f`` = (dW/dr)/r of the pair [m^-4] (0 beyond the support);
-    ``vx_i``, ``vx_j`` the radial velocities [m/s]; ``wi`` = V_i v_r,i [m^3/s] and
-    ``vol_j`` = V_j [m^2], with V = mu / rho the particle's area in the (r, z) plane.
-    Returns (the pair's term of r_i <v_r / r>_i [m/s], its term of r_j <v_r / r>_j
-    [m/s], g [m^-2 s^-1]), g = (v_r,j - v_r,i) dW_ij/dr_i, which V_j weighs into
-    (dv_r/dr)_i and V_i into (dv_r/dr)_j. The weight (r_j - r_i) dW_ij/dr_i =
-    -dx^2 (dW/dr)/r is the same for (i, j) and (j, i).
+    ``vx_i``, ``vx_j`` the radial velocities [m/s]; ``wi`` = V_i v_r,i [m^3/s]; ``vol_i``,
+    ``vol_j`` = V [m^2], the particles' areas mu / rho in the (r, z) plane. Returns the
+    pair's terms of r_i <v_r / r>_i [m/s] and of (dv_r/dr)_i [1/s]. The weight
+    (r_j - r_i) dW_ij/dr_i = -dx^2 (dW/dr)/r is the same for (i, j) and (j, i), and
+    g = (v_r,j - v_r,i) dW_ij/dr_i enters both particles' dv_r/dr.
     """
     w = -dx * dx * f
-    return w * vol_j * vx_j, w * wi, (vx_j - vx_i) * f * dx
+    g = (vx_j - vx_i) * f * dx
+    hoop[j] += w * wi
+    dvr[j] += vol_i * g
+    return w * vol_j * vx_j, vol_j * g
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
@@ -177,7 +181,7 @@ def apply_hoop_divergence(drho: np.ndarray, x: np.ndarray, rho: np.ndarray,
 
     ``hoop`` [m/s] holds r_i <v_r / r>_i and ``dvr`` [1/s] (dv_r/dr)_i, summed over the
     half list by the continuity pair pass (numerics.rates.compute_rates with ``hoop``
-    and ``dvr``, :func:`hoop_pair_terms` per pair) at the pass's state (x, vx = vxe,
+    and ``dvr``, :func:`add_hoop_pair` per pair) at the pass's state (x, vx = vxe,
     rho = rhoe [kg/m^3]).
     """
     for i in range(n_local):

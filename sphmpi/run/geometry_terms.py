@@ -108,13 +108,15 @@ class AxisymmetricTerms(PlanarTerms):
                                DILUTED_AREA * self._dl * self._dl, AXIS_MIN_RADIUS * self._dl)
 
     def continuity_sums(self, ps: ParticleSet) -> tuple[np.ndarray, np.ndarray]:
-        """The scratch arrays (n_total,) into which the continuity pair pass sums the
+        """The arrays (n_total,), zeroed, into which the continuity pair pass sums the
         hoop terms (numerics.rates.compute_rates' ``hoop`` and ``dvr``), valid until
         :meth:`add_continuity_terms`."""
         n = ps.n_total
         if len(self._hoop) < n:
             self._hoop = np.empty(n + n // 4)
             self._dvr = np.empty(n + n // 4)
+        self._hoop[:n] = 0.0
+        self._dvr[:n] = 0.0
         return self._hoop[:n], self._dvr[:n]
 
     def add_continuity_terms(self, ps: ParticleSet, geo: SceneGeometry) -> None:
