@@ -351,7 +351,9 @@ OPTIONS: dict[str, dict[str, Option]] = {
         "dir": Option("", "must be a non-empty path", lambda v: isinstance(v, str) and v != ""),
         "every": Option("steps", "must be an integer >= 1",
                         lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1),
-        "snapshot_every": Option("steps", "must be an integer >= 0 (0 = no snapshots)",
+        "snapshot_every": Option("steps", "must be an integer >= 0 (0 = no snapshots; "
+                                 "with snapshots, the output step that first finds the "
+                                 "collapse writes one too)",
                                  lambda v: (isinstance(v, int) and not isinstance(v, bool)
                                             and v >= 0)),
         "snapshot_mirror": Option(

@@ -13,7 +13,7 @@ the phase timers (sphmpi.timers, the names of sphmpi.run.recorder.PHASES):
    the recorded values (sphmpi.run.recorder, sphmpi.run.stability), "diagnostics";
 3. checkpoint: written when due, or when a stop is agreed (sphmpi.run.checkpointing),
    "output";
-4. snapshot, every output.snapshot_every steps, "output";
+4. snapshot, every output.snapshot_every steps and at the collapse, "output";
 5. progress, every output.progress_seconds of wall time.
 
 The loop ends at the end time (:meth:`Simulation.end_time`), at an agreed stop or at
@@ -225,11 +225,13 @@ class Simulation:
 
         ``progress(state, end_time, wall_seconds)`` is called every
         output.progress_seconds of wall time; ``snapshot(sim)`` every
-        output.snapshot_every steps (if > 0).
+        output.snapshot_every steps (if > 0) and at the output step that first finds
+        the collapse.
         """
         st, out, timers = self.state, self.cfg.output, self.timers
         self._set_up_loop(snapshot)
         steps_at_start = st.step
+        collapse_known = not math.isnan(st.collapse_time)
         try:
             while not self._end_reached():
                 self._step(steps_at_start)
@@ -238,9 +240,15 @@ class Simulation:
                     timers.mark()
                     self.record()
                     timers.lap("diagnostics")
+                # the record that first finds the collapse also gets a snapshot: the
+                # moment the picture and the viewers most need, which a fixed
+                # snapshot interval of the whole run steps over
+                just_collapsed = not collapse_known and not math.isnan(st.collapse_time)
+                collapse_known = collapse_known or just_collapsed
                 if self._checkpoint(output_step):
                     break  # agreed by the ranks, with a checkpoint written
-                if snapshot and out.snapshot_every and st.step % out.snapshot_every == 0:
+                if snapshot and out.snapshot_every and (st.step % out.snapshot_every == 0
+                                                        or just_collapsed):
                     timers.mark()
                     snapshot(self)
                     timers.lap("output")

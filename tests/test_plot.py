@@ -92,10 +92,42 @@ def test_frames_show_the_whole_cavity_spread_over_the_run(runs) -> None:
         assert np.max(np.abs(liquid)) <= 1.5 + 1e-12  # inside the frame, in R0
 
 
+def test_the_collapse_has_a_snapshot_and_a_frame(runs) -> None:
+    """The output step that first finds the collapse writes a snapshot whatever
+    output.snapshot_every, and the picture shows the snapshot nearest t_c."""
+    from sphmpi.charts.outlines import snapshot_frames
+
+    run_dir = runs["wall"]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    tc, every = summary["collapse_time"], summary["config"]["output"]["snapshot_every"]
+    with xr.open_dataset(run_dir / "timeseries.nc") as ds:
+        t_rec = ds["time"].values
+    after = t_rec[t_rec >= tc][0]  # the first record at or after t_c
+    frames = snapshot_frames(run_dir)
+    steps = [int(path.stem.split("_")[1]) for _, path in frames]
+    at_collapse = [k for k, (t, _) in enumerate(frames) if t == after]
+    assert len(at_collapse) == 1
+    assert steps[at_collapse[0]] % every != 0  # not one of the regular snapshots
+    nearest = min((t for t, _ in frames), key=lambda t: abs(t - tc))
+    assert abs(nearest - tc) <= after - tc  # the collapse's snapshot, or a nearer one
+    _, panels = run_figure(run_dir)
+    titles = [ax.get_title() for ax in panels["frames"]]
+    assert any(f"t = {nearest * 1e6:.3f} us" in title for title in titles)
+
+
 def test_pick_frames_spreads_distinct_frames() -> None:
     assert pick_frames([]) == []
     assert pick_frames([0.0, 1.0, 2.0]) == [0, 1, 2]
     assert pick_frames([float(t) for t in range(11)], 6) == [0, 2, 4, 6, 8, 10]
+
+
+def test_pick_frames_shows_the_collapse_in_place_of_the_nearest_inner_frame() -> None:
+    times = [float(t) for t in range(21)]
+    assert pick_frames(times, 6) == [0, 4, 8, 12, 16, 20]
+    assert pick_frames(times, 6, focus=13.6) == [0, 4, 8, 14, 16, 20]
+    assert pick_frames(times, 6, focus=12.2) == [0, 4, 8, 12, 16, 20]  # already shown
+    assert pick_frames(times, 6, focus=0.4) == [0, 4, 8, 12, 16, 20]
+    assert pick_frames(times, 6, focus=19.4) == [0, 4, 8, 12, 19, 20]  # the last stays
 
 
 def test_free_collapse_without_snapshots(runs) -> None:

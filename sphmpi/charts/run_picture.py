@@ -71,8 +71,10 @@ def _finite(value: Any) -> float:
     return math.nan if value is None else float(value)
 
 
-def pick_frames(times: list[float], count: int = FRAMES) -> list[int]:
-    """Indices of at most ``count`` snapshots spread evenly in time over the run.
+def pick_frames(times: list[float], count: int = FRAMES,
+                focus: float = math.nan) -> list[int]:
+    """Indices of at most ``count`` snapshots spread evenly in time over the run, with
+    the one nearest ``focus`` among them.
 
     Parameters
     ----------
@@ -80,18 +82,29 @@ def pick_frames(times: list[float], count: int = FRAMES) -> list[int]:
         Snapshot times [s], ascending.
     count : int
         The most frames to pick.
+    focus : float, optional
+        A time [s] to show (the collapse time): the snapshot nearest it takes the
+        place of the inner frame nearest it; NaN (default) keeps the even spread.
 
     Returns
     -------
     list of int
         Ascending, distinct indices into ``times``: for each of ``count`` times
-        evenly spaced from the first snapshot to the last, the nearest one.
+        evenly spaced from the first snapshot to the last, the nearest one, with
+        the first and the last kept when ``focus`` takes a place.
     """
     if not times:
         return []
-    targets = np.linspace(times[0], times[-1], count)
-    picked = {int(np.argmin(np.abs(np.asarray(times) - t))) for t in targets}
-    return sorted(picked)
+    at = np.asarray(times)
+    picked = sorted({int(np.argmin(np.abs(at - t)))
+                     for t in np.linspace(times[0], times[-1], count)})
+    if not math.isnan(focus):
+        shown = int(np.argmin(np.abs(at - focus)))
+        if shown not in picked:
+            inner = picked[1:-1] or picked
+            replaced = min(inner, key=lambda i: abs(at[i] - focus))
+            picked = sorted((set(picked) - {replaced}) | {shown})
+    return picked
 
 
 def read_frame(path: Path, cfg: Config) -> dict[str, Any]:
@@ -162,7 +175,9 @@ def _frame_strip(fig: "Figure", spec: Any, frames: list[tuple[float, Path]], cfg
         return [ax]
     from matplotlib.colors import SymLogNorm
 
-    picked = [read_frame(frames[i][1], cfg) for i in pick_frames([t for t, _ in frames])]
+    picked = [read_frame(frames[i][1], cfg)
+              for i in pick_frames([t for t, _ in frames],
+                                   focus=_finite(summary.get("collapse_time")))]
     s = cfg.scene
     r0 = s.cavity_radius
     half = FRAME_HALF_WIDTH
