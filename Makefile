@@ -24,7 +24,8 @@ setup: $(STAMP)
 # $(OUT)/run.png (sphmpi plot; drawn for a run that went unstable too, and make still
 # fails with the run's exit code). RUN_SNAPSHOT_EVERY: steps between particle snapshots,
 # the picture's frames and what OVITO or ParaView open ($(OUT)/snapshots.pvd); 250 writes
-# about 10 frames over the default scene's ~2400 steps (~8 MB each); 0 writes none.
+# about 10 frames over the default scene's ~2100 steps (~8 MB each), and the run adds one
+# at the collapse; 0 writes none.
 RUN_SNAPSHOT_EVERY ?= 250
 run: $(STAMP)
 	$(BIN)/mpiexec -n $(RANKS) $(BIN)/sphmpi run --out $(OUT) \
