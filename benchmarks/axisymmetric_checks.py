@@ -217,8 +217,8 @@ def main() -> None:
              "Written by `python benchmarks/axisymmetric_checks.py`: 5 MPa, R_S = 5 R0, the "
              "default method, one rank per run. t_c is the run's (summary.json): the void "
              "volume at 0.1% (R_eq = 0.1 R0), or its first minimum if the cavity rebounds "
-             "before (diagnostics.collapse); the jet is the largest downward speed on the "
-             "axis inside the initial cavity up to t_c."]
+             "before (diagnostics.collapse); the jet is the largest interpolated downward liquid "
+             "speed on the axis inside the initial cavity up to t_c."]
     for b in a.boundary:
         lines += [f'\n## scene.boundary = "{b}": P_inf at {P_INF_AT[b]}\n',
                   *free_table(a.runs, a.resolution, b),

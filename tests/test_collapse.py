@@ -215,7 +215,8 @@ def test_quarter_domain_matches_full_domain(sym3: Run) -> None:
 #
 # Measured at R_S = 4 R0, 50 MPa, R0/dL = 11-14, CFL 0.25 and 0.2 with the predictor
 # integrator (in brackets res 12 CFL 0.25, the predictor's run at this scene):
-#   max jet speed    wall 896-936 m/s (931), symmetric 409-553 m/s (539): ratio 1.68-2.19 (1.73)
+#   max jet speed    at res 12 (default method, CFL 0.2, predictor): wall 855-1010 m/s,
+#                    symmetric 355-461 m/s: ratio 1.85-2.84 (default method 1.85)
 #   peak wall probe  20-30 P_inf (23.5, tracked every step), at 1.07-1.16 t_c (1.074)
 #   t_c wall / t_c symmetric 1.20-1.26 (1.256)
 #   lowest liquid above the wall surface for t <= t_c: 0.41-0.45 dL (0.41)

@@ -157,7 +157,8 @@ _SCALAR_LONG_NAMES: dict[str, str] = {
                      "value",
     "peak_wall_pressure": "peak pressure of the 0.01 mm wall probe under the cavity centre",
     "peak_wall_pressure_time": "time of the peak wall pressure",
-    "max_jet_speed": "largest downward liquid speed on the axis inside the initial cavity",
+    "max_jet_speed": "largest interpolated downward liquid speed on the axis inside the "
+                     "initial cavity",
     "wall_impulse": "wall impulse: time integral of the excess pressure (p - P_inf)^+ of the "
                     "0.01 mm wall probe under the cavity centre",
     "peak_wall_force": "peak over time of the wall force per unit depth: integral of "
@@ -226,8 +227,8 @@ _REFERENCE_LONG: dict[str, str] = {
                      "initial value",
     "peak_wall_pressure": "peak pressure of the 0.01 mm probe at the cavity centre (no wall)",
     "peak_wall_pressure_time": "time of the peak probe pressure at the cavity centre (no wall)",
-    "max_jet_speed": "largest downward liquid speed on the axis inside the initial cavity "
-                     "(no wall)",
+    "max_jet_speed": "largest interpolated downward liquid speed on the axis inside the "
+                     "initial cavity (no wall)",
     "wall_impulse": "impulse of the 0.01 mm probe at the cavity centre: time integral of "
                     "(p - P_inf)^+ (no wall)",
     "peak_wall_force": "peak force per unit depth on the plane y = 0 through the cavity "
@@ -244,7 +245,8 @@ _HISTORIES: dict[str, tuple[str, str, str]] = {
     "equivalent_radius": ("equivalent_radius_ratio", "1",
                           "equivalent cavity radius over the initial radius, R_eq/R0"),
     "jet_speed": ("jet_speed", "m s-1",
-                  "largest downward liquid speed on the axis inside the initial cavity"),
+                  "largest interpolated downward liquid speed on the axis inside the "
+                  "initial cavity"),
     "wall_force": ("wall_force", "N m-1",
                    "force per unit depth on the wall in excess of P_inf, integral of "
                    "(p - P_inf) dx along the wall"),
@@ -260,7 +262,8 @@ PROFILE_AXIS = np.linspace(-3.0, 3.0, 241)
 _HISTORY_REFERENCE_LONG: dict[str, str] = {
     "wall_probe_pressure": "pressure of the 0.01 mm probe at the cavity centre (no wall)",
     "equivalent_radius": "equivalent cavity radius over the initial radius, R_eq/R0 (no wall)",
-    "jet_speed": "largest downward liquid speed on the axis inside the initial cavity (no wall)",
+    "jet_speed": "largest interpolated downward liquid speed on the axis inside the initial "
+                 "cavity (no wall)",
     "wall_force": "force per unit depth on the plane y = 0 through the cavity centre in excess "
                   "of P_inf (no wall)",
 }

@@ -305,7 +305,7 @@ def run_figure(run_dir: str | Path) -> tuple["Figure", dict[str, Any]]:
     ax_p.set_title("(b) " + ("wall" if cfg.has_wall else "centre") + " probe pressure")
 
     ax_j.plot(t_us, series["jet_speed"].values, color="C2",
-              label="largest downward liquid speed on the axis", gid="jet_speed")
+              label="largest interpolated downward liquid speed on the axis", gid="jet_speed")
     jet = _finite(summary.get("max_jet_speed"))
     if math.isfinite(jet):
         ax_j.axhline(jet, color="C2", lw=0.8, ls=":", label=f"max before t_c {jet:.1f} m/s")

@@ -31,8 +31,16 @@
   apart on the wall surface over |x| < 3 R0 (the plane y = 0 without a
   wall): the wall pressure profile p(t, x) and the force on the wall
   (diagnostics.wall_load).
-- Jet speed: the largest downward speed -v_y of liquid particles within one
-  spacing of the axis (|x| < dL) inside the initial cavity (r < R0).
+- Jet speed: the largest downward speed of the liquid on the axis inside the
+  initial cavity: the Shepard-interpolated -v_y (as the probe's pressure) at points
+  dL/2 apart on x = 0, |y| < R0, taken where the liquid weight sum (m/rho) W is at
+  least 0.5 (the point lies in the liquid, up to its free surface). The jet of
+  Plesset & Chapman is the speed of the cavity's surface on the axis; the
+  interpolated field gives it as the liquid's kernel-averaged velocity there, where
+  the largest single particle's speed would report the noise of the few free-surface
+  particles at the jet's tip, which grows with resolution. In the axisymmetric
+  scene the sums take the pair sums' masses per radian, as the void test does: the
+  average over the (r, z) plane about the point.
 
 Each quantity is returned as partial sums/extrema so that the parallel layer
 can reduce them over ranks.
@@ -57,6 +65,9 @@ PROBE_DIAMETER = 0.01e-3  # m, paper section 3.2
 WALL_LINE_HALF_WIDTH = 3.0
 #: a void-grid point with fluid fraction phi below this is cavity
 VOID_PHI = 0.5
+#: an axis point with a liquid weight sum (m/rho) W below this is cavity: its
+#: interpolated velocity is not the liquid's (the free surface has about 0.5)
+JET_MIN_LIQUID_WEIGHT = 0.5
 
 
 @dataclass(frozen=True)
@@ -81,6 +92,13 @@ class ProbeGrids:
     line_y: np.ndarray
     line_rows: np.ndarray
     line_spacing: float
+    #: the jet's axis: points [m] on x = 0 inside the initial cavity (|y| < R0, above the
+    #: wall; y > 0 with the plane y = 0 a mirror), spaced axis_spacing [m] and staggered
+    #: about y = 0, ascending; each point its own row in probe_rows' sense
+    axis_x: np.ndarray
+    axis_y: np.ndarray
+    axis_rows: np.ndarray
+    axis_spacing: float
 
     @property
     def sample_sets(self) -> tuple:
@@ -130,6 +148,9 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
     if "x" in mirrors:
         line_x = line_x[line_x > 0]
     line_y = np.full(len(line_x), geo.wall_y if geo.has_wall else 0.0)
+    n_axis = int(math.ceil(r0 / s))
+    axis_y = (np.arange(-n_axis, n_axis) + 0.5) * s
+    axis_y = axis_y[(axis_y > geo.wall_y) & (axis_y > 0 if "y" in mirrors else True)]
     return ProbeGrids(
         void_x=np.ascontiguousarray(gx[inside]), void_y=np.ascontiguousarray(gy[inside]),
         void_cell_area=s * s,
@@ -137,6 +158,8 @@ def make_probe_grids(geo: SceneGeometry, mirrors: tuple[str, ...] = ()) -> Probe
         probe_rows=rows.astype(np.int64), probe_spacing=sp,
         line_x=np.ascontiguousarray(line_x), line_y=line_y,
         line_rows=np.array([0, len(line_x)], dtype=np.int64), line_spacing=s,
+        axis_x=np.zeros(len(axis_y)), axis_y=np.ascontiguousarray(axis_y),
+        axis_rows=np.arange(len(axis_y) + 1, dtype=np.int64), axis_spacing=s,
     )
 
 
@@ -270,13 +293,18 @@ def fluid_fraction_at_points(gx, gy, x, y, m, rho, image_of, cell_start, cell_in
 def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0,
                         size, ncx, ncy, kernel_code, h, support, rho0, b, wsum_liquid,
                         pw_liquid, level=None, moved=0.0, rows=None, spacing=0.0,
-                        p_min=-math.inf):
+                        p_min=-math.inf, vy=None):
     """Per sample point (gx, gy) [m] of a small patch (the wall probe disc), over the
     liquid: wsum = sum (m/rho) W [-] and pw = sum (m/rho) P W [Pa], added into
     ``wsum_liquid`` and ``pw_liquid``; P is the liquid pressure of rho (``rho0``
     [kg/m^3], ``b`` [Pa], floor ``p_min`` [Pa]: physics.eos.liquid_pressure, the
     solver's EOS). Which particles count (image_of), their densities, the
     grid and ``level`` are as in :func:`fluid_fraction_at_points`.
+
+    With ``vy`` (the particles' v_y [m/s]) the second sum is sum (m/rho) (-v_y) W
+    [m/s] instead, for the jet's axis: a mirror image takes its source's v_y,
+    reversed if the image lies across a plane y = const (its y differs from the
+    source's; an image across x = const has the source's y and v_y).
 
     Particle by particle: each liquid particle in the cells that reach the patch's
     bounding box is visited once, its volume m/rho and pressure computed once, and
@@ -330,7 +358,12 @@ def liquid_shepard_sums(gx, gy, x, y, m, rho, kind, image_of, cell_start, cell_i
                 cw_j = cw_l[lj]
                 rho_j = rho[src]
                 vol = m[j] / rho_j
-                vol_p = vol * liquid_pressure(rho_j, rho0, b, p_min)
+                if vy is None:
+                    vol_p = vol * liquid_pressure(rho_j, rho0, b, p_min)
+                elif y[j] == y[src]:
+                    vol_p = -vol * vy[src]
+                else:
+                    vol_p = vol * vy[src]
                 xj = x[j]
                 yj = y[j]
                 if rows is None:
@@ -400,6 +433,16 @@ def mean_probe_pressure(wsum_liquid: np.ndarray, pw_liquid: np.ndarray,
     return p @ weights / weights.sum()
 
 
+def jet_speed(wsum: np.ndarray, vw: np.ndarray) -> float:
+    """The jet speed [m/s] from the axis points' liquid sums (the module's 'Jet
+    speed'): the largest Shepard -v_y = vw / wsum where the liquid weight ``wsum``
+    reaches JET_MIN_LIQUID_WEIGHT, and 0 where none does or none moves down."""
+    wet = wsum >= JET_MIN_LIQUID_WEIGHT
+    if not wet.any():
+        return 0.0
+    return max(float((vw[wet] / wsum[wet]).max()), 0.0)
+
+
 @njit(cache=True)
 def wall_sample_sums(sets, x, y, m, rho, kind, image_of, cell_start, cell_index, x0, y0,
                      size, ncx, ncy, kernel_code, h, support, rho0, b, wsum, pw, level=None,
@@ -418,17 +461,15 @@ def wall_sample_sums(sets, x, y, m, rho, kind, image_of, cell_start, cell_index,
 
 
 @njit(cache=True)
-def liquid_statistics(x, y, vx, vy, rho, m, kind, n, axis_halfwidth, cavity_radius):
+def liquid_statistics(vx, vy, rho, m, kind, n):
     """Over liquid particles 0..n-1: (count, mass [kg/m], kinetic energy [J/m],
-    max speed [m/s], jet speed [m/s], min and max density [kg/m^3])."""
+    max speed [m/s], min and max density [kg/m^3])."""
     count = 0
     mass = 0.0
     ke = 0.0
     vmax2 = 0.0
-    jet = 0.0
     rmin = np.inf
     rmax = -np.inf
-    rc2 = cavity_radius * cavity_radius
     for i in range(n):
         if kind[i] != LIQUID:
             continue
@@ -438,11 +479,8 @@ def liquid_statistics(x, y, vx, vy, rho, m, kind, n, axis_halfwidth, cavity_radi
         ke += 0.5 * m[i] * v2
         if v2 > vmax2:
             vmax2 = v2
-        if abs(x[i]) < axis_halfwidth and x[i] * x[i] + y[i] * y[i] < rc2:
-            if -vy[i] > jet:
-                jet = -vy[i]
         if rho[i] < rmin:
             rmin = rho[i]
         if rho[i] > rmax:
             rmax = rho[i]
-    return count, mass, ke, math.sqrt(vmax2), jet, rmin, rmax
+    return count, mass, ke, math.sqrt(vmax2), rmin, rmax

@@ -39,7 +39,8 @@ VARIABLES: dict[str, tuple[str, str]] = {
     "equivalent_radius": ("m", "equivalent cavity radius R0*sqrt(A/A0)"),
     "max_speed": ("m s-1", "largest particle speed"),
     "jet_speed": ("m s-1",
-                  "largest downward liquid speed on the axis inside the initial cavity"),
+                  "largest interpolated downward liquid speed on the axis inside the "
+                  "initial cavity"),
     "wall_probe_pressure": ("Pa", "mean liquid pressure over the 0.01 mm wall probe disc"),
     "wall_force": ("N m-1", "force per unit depth on the wall line in excess of P_inf, "
                             "integral of (p - P_inf) dx"),

@@ -18,8 +18,9 @@ import numpy as np
 from sphmpi import __version__
 from sphmpi.config import Config
 from sphmpi.diagnostics.collapse import run_results, series_collapse_time
-from sphmpi.diagnostics.probes import (VOID_PHI, fluid_fraction_at_points,
-                                       liquid_statistics, make_probe_grids,
+from sphmpi.diagnostics.probes import (VOID_PHI, fluid_fraction_at_points, jet_speed,
+                                       liquid_shepard_sums, liquid_statistics,
+                                       make_probe_grids,
                                        mean_probe_pressure, shepard_pressure,
                                        wall_sample_sums)
 from sphmpi.diagnostics.wall_load import WallLoad
@@ -65,10 +66,11 @@ class Recorder:
         self.cfg, self.geo, self.domain, self.state, self.timers = cfg, geo, domain, state, timers
         self.b, self.p_min = b, p_min
         self.grids = g = make_probe_grids(geo, cfg.mirror_planes)
-        nv = len(g.void_x)
+        nv, na = len(g.void_x), len(g.axis_y)
         self._void_cap = np.full(nv, VOID_PHI)
-        #: this rank's share of diagnostics(): phi at the void points (nv,)
-        self._diag_share = np.zeros(nv)
+        #: this rank's share of diagnostics(): phi at the void points, then the liquid
+        #: weight sums and the downward-velocity sums at the axis points (nv + 2 na,)
+        self._diag_share = np.zeros(nv + 2 * na)
         #: how far [m] beyond its slab a rank's owned particles reach: between rebuilds
         #: they stray up to max_motion out of it (numerics.neighbours.list_is_stale)
         self._reach = geo.max_support + max_motion(geo.support, geo.skin, geo.refined)
@@ -150,20 +152,22 @@ class Recorder:
         """Current values of the SERIES quantities (SI units); the wall probe and
         force are those of the latest wall-load sample (record() takes one here).
         ``counts``: the expected numbers of particles and of liquid particles."""
-        geo, g, dom, st = self.geo, self.grids, self.domain, self.state
+        g, dom, st = self.grids, self.domain, self.state
         share = self._diag_share
         share.fill(0.0)
-        self._void_share(ps, nlist, moved2, share)
-        phi = dom.sum(share)
-        void = phi < VOID_PHI
+        nv, na = len(g.void_x), len(g.axis_y)
+        self._void_share(ps, nlist, moved2, share[:nv])
+        self._axis_share(ps, nlist, moved2, share[nv:nv + na], share[nv + na:])
+        sums = dom.sum(share)
+        void = sums[:nv] < VOID_PHI
         void_area = float(np.count_nonzero(void)) * g.void_cell_area * self.symmetry_factor
-        count, mass, ke, vmax, jet, rmin, rmax = liquid_statistics(
-            ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.m, ps.kind, ps.n_local, geo.dl,
-            geo.cavity_radius)
+        jet = jet_speed(sums[nv:nv + na], sums[nv + na:])
+        count, mass, ke, vmax, rmin, rmax = liquid_statistics(
+            ps.vx, ps.vy, ps.rho, ps.m, ps.kind, ps.n_local)
         count, mass, ke, n_owned = dom.sum(np.array([count, mass, ke, ps.n_local], float))
         mass *= self.terms.integral_factor
         ke *= self.terms.integral_factor
-        vmax, jet, rmax, neg_rmin = dom.max(np.array([vmax, jet, rmax, -rmin]))
+        vmax, rmax, neg_rmin = dom.max(np.array([vmax, rmax, -rmin]))
         rmin = -neg_rmin
         n_particles, n_liquid = counts
         if int(n_owned) != n_particles or int(count) != n_liquid:
@@ -214,6 +218,19 @@ class Recorder:
                                  geo.support, self._void_cap, phi, lo, hi, dom.axis == "x",
                                  ps.level if geo.refined else None, grid.near,
                                  probe_reach_moved(moved2, nlist))
+
+    def _axis_share(self, ps: ParticleSet, nlist: NeighbourList, moved2: float,
+                    wsum: np.ndarray, vw: np.ndarray) -> None:
+        """Add this rank's share of the liquid's Shepard sums of -v_y at the jet's axis
+        points into ``wsum`` [-] and ``vw`` [m/s] (n_axis,), as :meth:`_void_share`."""
+        geo, grid, g = self.geo, nlist.grid, self.grids
+        liquid_shepard_sums(g.axis_x, g.axis_y, ps.x, ps.y, self.terms.pair_masses(ps),
+                            ps.rho, ps.kind, self.domain.image_of, grid.cell_start,
+                            grid.cell_index, grid.x0, grid.y0, grid.size, grid.ncx,
+                            grid.ncy, geo.kernel_code, geo.h, geo.support, self.cfg.sph.rho0,
+                            self.b, wsum, vw, ps.level if geo.refined else None,
+                            probe_reach_moved(moved2, nlist), g.axis_rows, g.axis_spacing,
+                            self.p_min, ps.vy)
 
     def record(self, ps: ParticleSet, nlist: NeighbourList, moved2: float,
                counts: tuple[int, int]) -> dict[str, float]:
