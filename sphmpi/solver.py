@@ -4,9 +4,9 @@ only delegates.
 Per pass, :meth:`Simulation.run` calls, in order, each phase once, and charges it to
 the phase timers (sphmpi.timers, the names of sphmpi.run.recorder.PHASES):
 
-1. step: one step, or a stretch of steps in the jitted loop up to the next step at
-   which the loop has work (sphmpi.run.stepping.Stepper.steps; the stepper charges
-   its own phases: integrate, neighbour, ghosts, rates, time_step, boundary, probe);
+1. step: one step and its wall probe sample (sphmpi.run.stepping.Stepper.step; the
+   stepper charges its own phases: integrate, neighbour, ghosts, rates, time_step,
+   boundary, probe);
    the load balance and the position check ride on the step's list check and list
    builds (sphmpi.run.balance, sphmpi.run.stability);
 2. record, every output.every steps: the time series and the instability check of
@@ -147,17 +147,8 @@ class Simulation:
         """Inner radius [m] of the far-field ring (pressure boundary)."""
         return self.stepper.fixes.ring_inner_radius
 
-    @property
-    def jit_loop(self) -> bool:
-        """Whether the steps run in stretches in the jitted loop (numerics.stepper)."""
-        return self.stepper.jit_loop
-
-    @jit_loop.setter
-    def jit_loop(self, on: bool) -> None:
-        self.stepper.jit_loop = on
-
     def advance(self) -> None:
-        """One time step of size state.dt in Python (Stepper.advance)."""
+        """One time step of size state.dt (Stepper.advance)."""
         self.stepper.advance()
 
     # -- records ------------------------------------------------------------------
@@ -263,19 +254,16 @@ class Simulation:
         return self.summary(self._loop_seconds(), st.step - steps_at_start)
 
     def _set_up_loop(self, snapshot: Callable[["Simulation"], None] | None) -> None:
-        """The step-0 record and snapshot of a fresh run, the jitted loop loaded, and
-        the loop's clock started."""
+        """The step-0 record and snapshot of a fresh run, and the loop's clock started."""
         st = self.state
         # The loop's clock times the steps, as LAMMPS's 'Loop time' does: its set-up
         # (Verlet::setup) writes the step-0 output before the clock starts, and so do
-        # we; numba loads the cached jitted loop here (a call of no steps), not in its
-        # first stretch. Each costs ~30 ms whatever the ranks (R0/dL 40;
-        # docs/design-notes.md, 'Start-up cost').
+        # we (~30 ms whatever the ranks at R0/dL 40; docs/design-notes.md, 'Start-up
+        # cost').
         if not st.series["time"]:  # a fresh run (a resumed one has its records)
             self.record()
             if snapshot and self.cfg.output.snapshot_every:
                 snapshot(self)
-        self.stepper.load_jitted_loop()
         self.timers.reset()  # the loop's phases only
         # the ranks start the clock together, as LAMMPS times its loop from a barrier:
         # a rank whose set-up ends later makes the others wait in the set-up, not in
@@ -293,12 +281,10 @@ class Simulation:
         return self.state.time >= self.end_time()
 
     def _step(self, steps_at_start: int) -> None:
-        """One step, or a stretch of steps in the jitted loop up to the next step at
-        which the loop has work; the run's first step in Python, so that
-        first_step_done_after is taken after one."""
+        """One step (Stepper.step); after the run's first, first_step_done_after."""
         st = self.state
         first = st.step == steps_at_start
-        self.stepper.steps(self._steps_to_next_stop(), self.end_time(), jitted=not first)
+        self.stepper.step()
         if first:
             # start-up cost (imports, set-up, numba cache loads), reported as
             # first_step_done_after
@@ -306,20 +292,6 @@ class Simulation:
         if (self.domain.rank, st.step) == self._fault:
             raise RuntimeError(f"injected fault (SPHMPI_FAULT) on rank "
                                f"{self.domain.rank} at step {st.step}")
-
-    def _steps_to_next_stop(self) -> int:
-        """Steps from here to the next output, snapshot or checkpoint step, or to an
-        injected fault (configured values only: the same on every rank)."""
-        st, out = self.state, self.cfg.output
-        k = out.every - st.step % out.every
-        if out.snapshot_every:
-            k = min(k, out.snapshot_every - st.step % out.snapshot_every)
-        every_steps = self.checkpoints.every_steps
-        if every_steps:
-            k = min(k, every_steps - st.step % every_steps)
-        if self._fault[1] > st.step:
-            k = min(k, self._fault[1] - st.step)
-        return k
 
     def _checkpoint(self, output_step: bool) -> bool:
         """Write a checkpoint if one is due (charged to "output"); True if the ranks

@@ -29,10 +29,6 @@ class PhaseTimers:
         self.seconds[phase] += now - self._last
         self._last = now
 
-    def add(self, phase: str, seconds: float) -> None:
-        """Charge ``seconds`` [s] measured elsewhere (the jitted loop's own clock)."""
-        self.seconds[phase] += seconds
-
     def reset(self) -> None:
         """Every phase back to 0 s, and a lap starts here."""
         for phase in self.seconds:

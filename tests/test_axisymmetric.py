@@ -175,7 +175,7 @@ def test_wall_force_of_a_uniform_excess_is_the_disc_area_times_it():
     dr, n, dp, p_inf = 2.5e-6, 120, 3e6, 5e6
     radii = (np.arange(n) + 0.5) * dr
     load = WallLoad(p_inf, 0.1, dr, True, n, annulus_radii=radii)
-    load.add(0.0, p_inf, np.full(n, p_inf + dp))
+    load.add([0.0], [p_inf], np.full((1, n), p_inf + dp))
     assert load.last_force == pytest.approx(dp * np.pi * (n * dr) ** 2, rel=1e-12)
 
 

@@ -1,8 +1,8 @@
 """The time-stepping loop's clock (summary ``wall_seconds``) starts when every rank
 has finished its set-up, as LAMMPS's 'Loop time' does: on two ranks, with rank 1's
 set-up made 0.6 s longer, rank 0's loop must not contain that wait (under ``mpiexec
--n 2`` in test_two_ranks). The set-up includes, as LAMMPS's does, the step-0 record,
-and the loading of the jitted loop (test_setup_outside_the_clock).
+-n 2`` in test_two_ranks). The set-up includes, as LAMMPS's does, the step-0 record
+(test_setup_outside_the_clock).
 
 Run as a script (``python tests/test_loop_clock.py DIR``, under mpiexec) it prints
 every rank's loop seconds and steps as JSON, rank 0 only.
@@ -45,8 +45,8 @@ def run_late(out: str) -> dict:
 
 
 def test_setup_outside_the_clock(tmp_path):
-    """The step-0 record (made 0.6 s slower here) and the jitted loop's loading (a call
-    of no steps) come before the clock starts; the records after it are in the loop."""
+    """The step-0 record (made 0.6 s slower here) comes before the clock starts; the
+    steps and the records after it are in the loop."""
     from mpi4py import MPI
 
     from sphmpi.solver import Simulation
@@ -57,19 +57,18 @@ def test_setup_outside_the_clock(tmp_path):
 
     simulation(str(tmp_path / "warm")).run()  # a cold numba cache compiles in the loop
     sim = simulation(str(tmp_path / "run"))
-    assert sim.jit_loop
-    diagnostics, segment, calls = sim.recorder.diagnostics, sim.stepper._jitted_segment, []
+    diagnostics, step, calls = sim.recorder.diagnostics, sim.stepper.step, []
 
     def slow_first_record(*args) -> dict:
         if not sim.state.series["time"]:
             time.sleep(LATE_SECONDS)
         return diagnostics(*args)
 
-    def logged_segment(k: int) -> None:
-        calls.append((k, getattr(sim, "_loop_started", None)))
-        segment(k)
+    def logged_step() -> None:
+        calls.append(getattr(sim, "_loop_started", None))
+        step()
 
-    sim.recorder.diagnostics, sim.stepper._jitted_segment = slow_first_record, logged_segment
+    sim.recorder.diagnostics, sim.stepper.step = slow_first_record, logged_step
     t0 = time.perf_counter()
     s = sim.run()
     assert time.perf_counter() - t0 > LATE_SECONDS
@@ -78,9 +77,8 @@ def test_setup_outside_the_clock(tmp_path):
     timing = s["timing"]
     assert 0 < timing["diagnostics"]["max"] < 0.5 * LATE_SECONDS, timing
     assert timing["other"]["min"] >= 0.0, timing  # the phases lie inside the loop
-    # loaded before the clock started; then stretches of steps inside the loop
-    assert calls[0] == (0, None), calls
-    assert len(calls) > 1 and all(k > 0 and started is not None for k, started in calls[1:])
+    # every step inside the loop, its clock started before the first
+    assert len(calls) == 20 and all(started is not None for started in calls), calls
 
 
 @pytest.mark.mpi

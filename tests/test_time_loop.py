@@ -1,6 +1,5 @@
-"""The time loop's parts (sphmpi.run): the stepper takes its limits as values and holds
-nothing of the simulation, and a checkpoint restores to a state from which a
-simulation continues the same bits."""
+"""The time loop's parts (sphmpi.run): the stepper holds nothing of the simulation, and a
+checkpoint restores to a state from which a simulation continues the same bits."""
 
 from __future__ import annotations
 
@@ -10,23 +9,6 @@ from sphmpi.config import load_config
 
 SETS = ["scene.resolution=10", "scene.liquid_radius=3.0", "scene.symmetry=none",
         "parallel.balance=work"]
-
-
-def test_stepper_stops_at_most_steps_and_at_the_end_time(tmp_path):
-    """A jitted stretch takes at most ``most`` steps and none at or past ``end_time``."""
-    from sphmpi.solver import Simulation
-
-    sim = Simulation(load_config(overrides=[*SETS, f"output.dir={tmp_path}"],
-                                 preset="paper"))
-    st = sim.state
-    assert sim.jit_loop
-    sim.stepper.steps(7, np.inf)
-    assert 1 <= st.step <= 7
-    step, end = st.step, st.time + 3.5 * st.dt  # room for 4 steps, the 4th ends past it
-    sim.stepper.steps(100, end)
-    assert 1 <= st.step - step <= 4 and st.time - st.dt < end
-    sim.stepper.steps(100, st.time)  # at the end time: one Python step only
-    assert st.step - step <= 5
 
 
 def test_the_stepper_holds_nothing_of_the_simulation(tmp_path):

@@ -45,11 +45,14 @@ def _run(*overrides: str) -> Simulation:
 def test_wall_load_integrates_a_known_pulse() -> None:
     """A triangular probe pulse of height 2 MPa over 4 samples dt apart: impulse
     4 MPa dt (trapezoids), peak at its apex; a line at a uniform excess q over 10
-    points of spacing s on a half domain: force 2 x 10 s q."""
+    points of spacing s on a half domain: force 2 x 10 s q. The samples come in two
+    batches, as two output steps flush them: the trapezoid across them counts too."""
     p_inf, dt, s, q = 5e6, 1e-9, 1e-6, 3e5
     load = WallLoad(p_inf, 0.1, s, True, 10)
-    for k, excess in enumerate([0.0, 1e6, 2e6, 1e6, 0.0, -4e6]):
-        load.add(k * dt, p_inf + excess, np.full(10, p_inf + (q if k == 2 else -q)))
+    excesses = [0.0, 1e6, 2e6, 1e6, 0.0, -4e6]
+    lines = np.array([np.full(10, p_inf + (q if k == 2 else -q)) for k in range(6)])
+    load.add([k * dt for k in range(3)], [p_inf + e for e in excesses[:3]], lines[:3])
+    load.add([k * dt for k in range(3, 6)], [p_inf + e for e in excesses[3:]], lines[3:])
     out = load.summary()
     assert out["wall_impulse"] == pytest.approx(4e6 * dt, rel=1e-12)  # suction adds nothing
     assert out["peak_wall_pressure"] == p_inf + 2e6 and out["peak_wall_pressure_time"] == 2 * dt

@@ -35,6 +35,36 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def fold_line_samples(lines, p_inf, half_dts, peak_profile, impulse_profile, last_line):
+    """Fold the wall line's samples ``lines`` (k, n_line) [Pa], in time order, into the
+    per-point peak ``peak_profile`` [Pa] and impulse ``impulse_profile`` [Pa s], and
+    leave the last sample in ``last_line`` (its previous one, the trapezoid's left end).
+
+    Per point and sample i: peak = max(peak, p_i) and, where the half step
+    half_dts[i] = (t_i - t_(i-1))/2 [s] is finite (not the first sample of the run),
+    impulse += half_dts[i] ((p_i - P_inf)^+ + (p_(i-1) - P_inf)^+); a NaN pressure
+    propagates, as numpy's maximum does.
+    """
+    k, n = lines.shape
+    for i in range(k):
+        half_dt = half_dts[i]
+        for j in range(n):
+            p = lines[i, j]
+            if p > peak_profile[j] or p != p:
+                peak_profile[j] = p
+            if half_dt == half_dt:
+                now = p - p_inf
+                before = last_line[j] - p_inf
+                if now < 0.0:  # a NaN stays
+                    now = 0.0
+                if before < 0.0:
+                    before = 0.0
+                impulse_profile[j] += half_dt * (now + before)
+            last_line[j] = p
 
 
 class WallLoad:
@@ -67,28 +97,37 @@ class WallLoad:
         self.last_time, self.last_probe, self.last_force = math.nan, math.nan, math.nan
         self.last_line = np.full(n_line, math.nan)
 
-    def add(self, time: float, probe: float, line: np.ndarray) -> None:
-        """Fold in the sample at ``time`` [s]: the probe pressure [Pa] and the line's
-        pressures (n_line,) [Pa]; samples come in time order."""
+    def add(self, times: list[float], probes: list[float], lines: np.ndarray) -> None:
+        """Fold in the samples at ``times`` [s], in time order: the probe pressures
+        [Pa] and the line's pressures (len(times), n_line) [Pa]. The samples of a
+        batch (the steps between two output steps) are folded together, so a step
+        costs no Python; each measure adds them in time order, sample by sample."""
+        if not times:
+            return
         p_inf = self.p_inf
-        if probe > self.peak_pressure:
-            self.peak_pressure, self.peak_pressure_time = probe, time
-        if probe - p_inf >= self.decay_fraction * (self.peak_pressure - p_inf):
-            self.last_loud_time = time
+        lines = np.ascontiguousarray(lines, dtype=np.float64)
         if self.annulus_areas is None:
-            force = self.force_weight * float(np.sum(line - p_inf))
+            # the row sums are numpy's pairwise sums, as a sum of each row alone
+            forces = (self.force_weight * np.sum(lines - p_inf, axis=1)).tolist()
         else:
-            force = float(np.dot(self.annulus_areas, line - p_inf))
-        if force > self.peak_force:
-            self.peak_force, self.peak_force_time = force, time
-        np.maximum(self.peak_profile, line, out=self.peak_profile)
-        if math.isfinite(self.last_time):
-            half_dt = 0.5 * (time - self.last_time)
-            self.impulse += half_dt * (max(probe - p_inf, 0.0) + max(self.last_probe - p_inf, 0.0))
-            self.impulse_profile += half_dt * (np.maximum(line - p_inf, 0.0)
-                                               + np.maximum(self.last_line - p_inf, 0.0))
-        self.last_time, self.last_probe, self.last_force = time, probe, force
-        self.last_line[:] = line
+            forces = [float(np.dot(self.annulus_areas, row - p_inf)) for row in lines]
+        half_dts = np.empty(len(times))
+        last_time, last_probe = self.last_time, self.last_probe
+        for i, (time, probe, force) in enumerate(zip(times, probes, forces)):
+            if probe > self.peak_pressure:
+                self.peak_pressure, self.peak_pressure_time = probe, time
+            if probe - p_inf >= self.decay_fraction * (self.peak_pressure - p_inf):
+                self.last_loud_time = time
+            if force > self.peak_force:
+                self.peak_force, self.peak_force_time = force, time
+            half_dts[i] = 0.5 * (time - last_time)  # NaN before the first sample
+            if math.isfinite(last_time):
+                self.impulse += half_dts[i] * (max(probe - p_inf, 0.0)
+                                               + max(last_probe - p_inf, 0.0))
+            last_time, last_probe = time, probe
+        fold_line_samples(lines, p_inf, half_dts, self.peak_profile, self.impulse_profile,
+                          self.last_line)
+        self.last_time, self.last_probe, self.last_force = last_time, last_probe, forces[-1]
 
     def summary(self) -> dict[str, float]:
         """The scalar measures for summary.json (SI units; NaN before any sample)."""

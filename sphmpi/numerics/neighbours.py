@@ -759,26 +759,13 @@ def quick_list_verdict(d2: float, moved2: float, checked_extent: float,
     and the extent over every rank's owned particles give a verdict that holds for
     every rank's held ones (the solver's reduction, made while the ghosts' rows are
     on their way)."""
-    return (False, True, None)[list_verdict_code(d2, moved2, checked_extent, skin,
-                                                  max_motion)]
-
-
-#: list_verdict_code's answers: the list holds, it is stale, the full test must tell
-LIST_HOLDS, LIST_STALE, LIST_UNKNOWN = 0, 1, 2
-
-
-@njit(cache=True)
-def list_verdict_code(d2: float, moved2: float, checked_extent: float, skin: float,
-                      max_motion: float) -> int:
-    """quick_list_verdict's tests as LIST_HOLDS, LIST_STALE or LIST_UNKNOWN, callable
-    from jitted code (the jitted step loop, numerics.stepper)."""
     if 4.0 * d2 <= skin * skin:
-        return LIST_HOLDS
+        return False
     if d2 > max_motion * max_motion:
-        return LIST_STALE
+        return True
     if checked_extent + 2.0 * math.sqrt(2.0 * moved2) <= skin:
-        return LIST_HOLDS
-    return LIST_UNKNOWN
+        return False
+    return None
 
 
 def relative_motion_extent(ps: ParticleSet, nlist: NeighbourList, skin: float,

@@ -57,7 +57,6 @@ from mpi4py import MPI
 from numba import njit
 
 from sphmpi.config import ConfigError
-from sphmpi.parallel.native_mpi import request_handles, status_buffer
 from sphmpi.scene.particles import (GHOST_FLOATS, GHOST_STEP_FLOATS, INT_FIELDS,
                                     MIGRATE_FLOATS, ParticleSet)
 
@@ -332,7 +331,7 @@ class NeighbourGhosts:
     neighbour). :meth:`build`, at each rebuild, sends the owned particles
     within the halo width of each face to the neighbour beyond it and makes the
     lists and persistent requests of the per-step refresh (:meth:`start`,
-    :meth:`finish`, :meth:`native`); :meth:`copy_scalar` sends one field along
+    :meth:`finish`); :meth:`copy_scalar` sends one field along
     the same lists. The methods that block take ``wait``, the domain's
     ``SlabDomain._wait``, which counts the time as waiting.
     """
@@ -351,8 +350,6 @@ class NeighbourGhosts:
         #: at each rebuild, freed at the next and when the lists go)
         self.step_requests: list[MPI.Prequest] = []
         self._free_at_exit = weakref.finalize(self, _free_requests, self.step_requests)
-        #: native()'s arguments for the current lists (None: to be made)
-        self._native: tuple | None = None
 
     def build(self, ps: ParticleSet, coord: np.ndarray, lo: float, hi: float,
               halo_width: float, wait: Callable[..., None]) -> tuple[np.ndarray, np.ndarray]:
@@ -362,7 +359,6 @@ class NeighbourGhosts:
         INT_FIELDS), the left neighbour's first, and sets up the per-step lists."""
         self.send_idx, self.send_buf, self.recv_buf, self.recv_slices = [], [], [], []
         _free_requests(self.step_requests)
-        self._native = None
         if self.size == 1:
             return (np.empty((0, len(GHOST_FLOATS))),
                     np.empty((0, len(INT_FIELDS)), dtype=np.int64))
@@ -445,20 +441,6 @@ class NeighbourGhosts:
         for rbuf, sl, (_, src) in zip(self.recv_buf, self.recv_slices, self.faces):
             if src != MPI.PROC_NULL:
                 unpack_rows(sl.start, rbuf, *arrays)
-
-    def native(self) -> tuple:
-        """The per-step refresh's pieces for jitted code: see SlabDomain.native_refresh."""
-        if self._native is None:
-            if self.step_requests:
-                faces = (self.send_idx[0], self.send_buf[0], self.send_idx[1],
-                         self.send_buf[1], self.recv_buf[0], self.recv_slices[0].start,
-                         self.recv_buf[1], self.recv_slices[1].start)
-            else:
-                none, rows = np.empty(0, np.int64), np.empty((0, len(GHOST_STEP_FLOATS)))
-                faces = (none, rows, none, rows, rows, 0, rows, 0)
-            self._native = (request_handles(self.step_requests),
-                            status_buffer(len(self.step_requests)), *faces)
-        return self._native
 
     def copy_scalar(self, a: np.ndarray, wait: Callable[..., None]) -> None:
         """Write the sources' entries of the field ``a`` (n_total,) into its neighbour
@@ -793,15 +775,6 @@ class SlabDomain:
         t0 = MPI.Wtime()
         self.neighbour_ghosts.start([getattr(ps, f) for f in GHOST_STEP_FLOATS])
         self.comm_seconds += MPI.Wtime() - t0
-
-    def native_refresh(self) -> tuple:
-        """The per-step refresh's pieces for jitted code (numerics.stepper): (request
-        handles, room for their statuses, then for faces 0 and 1 as in
-        ``NeighbourGhosts.faces``: send
-        index, send buffer, and receive buffer with its first ghost row: send0, sbuf0,
-        send1, sbuf1, rbuf0, start0, rbuf1, start1). No requests and empty faces on one
-        rank. Made once per halo (build_halo)."""
-        return self.neighbour_ghosts.native()
 
     def finish_ghost_refresh(self, ps: ParticleSet) -> None:
         """Wait for the neighbours' rows, write them into the ghosts, then refresh the

@@ -11,9 +11,6 @@ models and the mirror planes. The stepper calls them at fixed points of its step
 - at the end of the step, :meth:`BoundaryFixes.update_farfield`: the far-field ring's
   velocities from the fitted sink strength (scene.boundary), at the ring's inner
   radius that the step's last reduction gives (``ring_inner_radius``).
-
-The jitted loop (numerics.stepper) covers the particle wall's backstop only; a run
-with any other fix takes the Python step.
 """
 
 from __future__ import annotations
@@ -46,7 +43,7 @@ class BoundaryFixes:
                       geo.rho_init, geo.refined, p_min)
             if cfg.sph.wall == "adami" else None)
         #: a particle wall: liquid that crosses its surface y = -d is reflected back
-        #: (numerics.integrator.reflect_at_plane), in every integrator and the jitted loop
+        #: (numerics.integrator.reflect_at_plane), in every integrator
         self.wall_backstop = geo.has_wall and geo.wall_particles
         #: whether the wall's density follows the continuity equation, and its floor
         #: [kg/m^3]: none with sph.wall_tension (the default)

@@ -141,8 +141,7 @@ class Recorder:
         probe = mean_probe_pressure(samples[:, 0, :npr], samples[:, 1, :npr],
                                     self._probe_weights).tolist()
         line = shepard_pressure(samples[:, 0, npr:], samples[:, 1, npr:])
-        for i, time in enumerate(self.probe_times):
-            self.wall_load.add(time, probe[i], line[i])
+        self.wall_load.add(self.probe_times, probe, line)
         self.probe_times = []
         self.timers.lap("probe")
 

@@ -1,13 +1,8 @@
-"""The time step: one step of the particles, or a stretch of steps in the jitted loop.
+"""The time step: one step of the particles, the same for every method and scene.
 
 Every phase is a small, testable jitted kernel, and :class:`Stepper` calls them in
-order. For the configurations that numerics.stepper covers (the predictor
-integrator, a fixed dt, one level, no ring, no symmetry plane: the paper's method)
-the steps between list rebuilds and output steps run instead in one jitted loop that
-calls the same kernels in the same order, without the interpreter's, numba's
-dispatch's and mpi4py's ~85 us a step; tests/test_stepper.py holds both paths to the
-same bits. The order of one step with the default ``time.integrator =
-"symplectic"`` (numerics.integrator):
+order. The order of one step with the default ``time.integrator = "symplectic"``
+(numerics.integrator):
 
 1. ``kick_half_drift``  half kick, half drift to the midpoint (run.integrators), and
    the mirror planes' and the particle wall's reflections (run.boundaries)
@@ -30,8 +25,6 @@ a ghost refresh, step 6 computes the continuity rate too and step 7 is
 ``final_kick``. One :meth:`Stepper.advance` serves every integrator and boundary
 fix: the integrator's units (``initial``, ``midpoint``, ``final``) and the fixes
 (``reflect``, ``apply_wall``, ``update_farfield``) are called at fixed points of it.
-The jitted loop is the second implementation of the predictor's step, for the
-configuration it covers (``jit_loop``); tests/test_stepper.py holds the two equal.
 
 The stepper reads nothing of the simulation that drives it: each call gets the
 values it needs (how many steps at most, the end time), and it works with its
@@ -59,9 +52,6 @@ from sphmpi.numerics.neighbours import (NeighbourList, build_neighbour_list, mot
                                         sort_owned_by_cell)
 from sphmpi.numerics.rates import (SkinPairTuner, compute_rates, pair_class_constants,
                                    update_eos)
-from sphmpi.numerics.stepper import GHOSTS, INTEGRATE, NEIGHBOUR, PROBE, RATES, WAITS
-from sphmpi.numerics.stepper import predictor_steps
-from sphmpi.parallel.native_mpi import entry_address, handle
 from sphmpi.parallel.slabs import SlabDomain
 from sphmpi.run.balance import BalanceWindow
 from sphmpi.run.boundaries import BoundaryFixes
@@ -78,13 +68,8 @@ class Stepper:
     """The steps of one run of ``cfg``: the particles ``ps`` (set by :meth:`start` or
     :meth:`resume`), their Verlet list ``nlist``, and the step's constants and buffers.
 
-    :meth:`advance` is the one step in Python, with every integrator and boundary fix.
-    The paper's method (the predictor at a fixed step, one level, no far-field ring,
-    mirror plane or Python-side wall: ``jit_loop``) also has a jitted stretch
-    (:meth:`_jitted_segment`, ``numerics.stepper.predictor_steps``): a second
-    implementation of the same step that ``tests/test_stepper.py`` holds to the same
-    bits, and that hands back to :meth:`advance` at each list check (design notes,
-    "Time loop").
+    :meth:`advance` is the one step, with every integrator and boundary fix (design
+    notes, "Time loop").
 
     ``b`` [Pa] and ``p_min`` [Pa]: the Tait EOS's B and the liquid pressure's floor.
     """
@@ -125,18 +110,6 @@ class Stepper:
         #: whether a particle is due to change level (run.geometry_terms); the CFL limits
         #: and ring radius (vmax, amax, -r)
         self._step_bounds, self._step_limits = np.zeros(10), np.zeros(3)
-        #: run the steps between list rebuilds and output steps in one jitted call
-        #: (numerics.stepper) where it covers the configuration (the paper's method)
-        self.jit_loop = (cfg.time.integrator == "predictor" and cfg.time.dt != "cfl"
-                         and self.fixes.wall is None and not self.fixes.ring
-                         and not cfg.mirror_planes and cfg.wall_mirror is None
-                         and not geo.refined)
-        self._jit_reduced = np.empty(10)
-        self._jit_mpi = np.array([entry_address(f) for f in ("MPI_Startall", "MPI_Waitall",
-                                                             "MPI_Allreduce", "MPI_Wtime")],
-                                 dtype=np.int64)
-        #: the list check's reduction: doubles, MAX, over the domain's communicator
-        self._jit_handles = (handle(MPI.DOUBLE), handle(MPI.MAX), handle(self.domain.comm))
 
     # -- the start ----------------------------------------------------------------
     def start(self, ps: ParticleSet) -> None:
@@ -165,21 +138,10 @@ class Stepper:
         dom.exchange_ghosts(ps)
 
     # -- steps --------------------------------------------------------------------
-    def steps(self, most: int, end_time: float, jitted: bool = True) -> None:
-        """Up to ``most`` steps (at least one) towards ``end_time`` [s], each followed
-        by its wall probe sample: a stretch in the jitted loop where it serves the
-        configuration (and ``jitted``), else one step in Python."""
-        k = self._stretch_length(most, end_time) if jitted and self.jit_loop else 0
-        if k:
-            self._jitted_segment(k)
-        else:
-            self.advance()
-            self.recorder.track_peak(self.ps, self.nlist, self.moved2)
-
-    def load_jitted_loop(self) -> None:
-        """Load the compiled jitted loop (a call of no steps), if it serves this run."""
-        if self.jit_loop:
-            self._jitted_segment(0)
+    def step(self) -> None:
+        """One step (:meth:`advance`), then its wall probe sample."""
+        self.advance()
+        self.recorder.track_peak(self.ps, self.nlist, self.moved2)
 
     def _agree(self, flag: bool) -> bool:
         """True on every rank if ``flag`` is true on any."""
@@ -266,8 +228,7 @@ class Stepper:
         self.domain.exchange_ghosts(self.ps)
         self.timers.lap("ghosts")
 
-    def _maybe_rebuild(self, lookahead_dt: float | None = None,
-                       reduced: np.ndarray | None = None) -> bool:
+    def _maybe_rebuild(self, lookahead_dt: float | None = None) -> bool:
         """Refresh the ghosts, then rebuild if the list may miss a pair (on any rank).
 
         The ghosts' rows travel while the owned particles' motion bounds are taken
@@ -285,24 +246,18 @@ class Stepper:
         ps, nlist, dom, timers = self.ps, self.nlist, self.domain, self.timers
         skin, nl = self.geo.skin, self.ps.n_local
         bounds = self._step_bounds  # (d2, moved2, extent) now, then at the step's end
-        window_ends = False
-        if reduced is not None:
-            # the jitted loop began this step and stopped after this reduction, its
-            # ghost refresh done (finishing it again below unpacks the same rows)
-            bounds[:] = reduced
-        else:
-            dom.start_ghost_refresh(ps)
-            timers.lap("ghosts")
-            bounds[0], bounds[1] = motion_bounds(ps, nlist, nl)
-            bounds[2] = bounds[5] = nlist.checked_extent
-            bounds[3] = bounds[4] = math.inf
-            if lookahead_dt is not None:
-                owned_end = self._end_of_step_positions(lookahead_dt, nl)
-                bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
-            window_ends, predicted = self.balance.close_if_due(ps, nlist, self.state.step)
-            bounds[6], bounds[7], bounds[8] = predicted, -predicted, self.balance.recut_seconds
-            bounds[9] = float(self.recorder.terms.levels_due(ps))
-            dom.reduce_in_place(bounds, MPI.MAX)
+        dom.start_ghost_refresh(ps)
+        timers.lap("ghosts")
+        bounds[0], bounds[1] = motion_bounds(ps, nlist, nl)
+        bounds[2] = bounds[5] = nlist.checked_extent
+        bounds[3] = bounds[4] = math.inf
+        if lookahead_dt is not None:
+            owned_end = self._end_of_step_positions(lookahead_dt, nl)
+            bounds[3], bounds[4] = motion_bounds(ps, nlist, nl, *owned_end)
+        window_ends, predicted = self.balance.close_if_due(ps, nlist, self.state.step)
+        bounds[6], bounds[7], bounds[8] = predicted, -predicted, self.balance.recut_seconds
+        bounds[9] = float(self.recorder.terms.levels_due(ps))
+        dom.reduce_in_place(bounds, MPI.MAX)
         stale = quick_list_verdict(bounds[0], bounds[1], bounds[2], skin, nlist.max_motion)
         if bounds[9] > 0.0:  # a level changes at this step whatever the ranks, in a rebuild
             stale = True
@@ -364,19 +319,15 @@ class Stepper:
             dom.mirror_positions(ps, x, y)
         return x, y
 
-    def advance(self, reduced: np.ndarray | None = None) -> None:
-        """One time step of size state.dt (run.integrators: time.integrator).
-
-        ``reduced``: the jitted loop (numerics.stepper) began this predictor step and
-        stopped at its list check, with these reduced bounds; continue from there."""
+    def advance(self) -> None:
+        """One time step of size state.dt (run.integrators: time.integrator)."""
         ps, st, timers, integrator, fixes = (self.ps, self.state, self.timers,
                                              self.integrator, self.fixes)
         dt = st.dt
         list_holds_at_end = False
         timers.mark()
-        if reduced is None:
-            integrator.initial(ps, dt)
-            fixes.reflect(ps)
+        integrator.initial(ps, dt)
+        fixes.reflect(ps)
         if integrator.has_midpoint:
             timers.lap("integrate")
             list_holds_at_end = self._maybe_rebuild(lookahead_dt=dt)
@@ -388,10 +339,8 @@ class Stepper:
         if list_holds_at_end:
             self._refresh_ghosts()
             self.moved2 = self._step_bounds[3]  # judged at these positions already
-        elif reduced is None:
-            self._maybe_rebuild()
         else:
-            self._maybe_rebuild(reduced=reduced)
+            self._maybe_rebuild()
         self._evaluate_rates()
         timers.lap("rates")
         integrator.final(ps, dt)
@@ -403,63 +352,3 @@ class Stepper:
         st.time += dt
         st.dt = next_dt
         timers.lap("boundary")
-
-    def _stretch_length(self, most: int, end_time: float) -> int:
-        """Steps the jitted loop may take from here: up to ``most`` (the caller's next
-        output, snapshot or checkpoint step, or an injected fault) and ``end_time``
-        [s], as many as the probe buffer holds, and short of the step that ends a
-        balance window (which _maybe_rebuild takes in Python); the same on every rank
-        (reduced or configured values only)."""
-        st = self.state
-        k = min(most, self.recorder.free_probe_rows())
-        window_left = self.balance.steps_left(st.step)
-        if window_left is not None:
-            k = min(k, window_left)
-        t, n = st.time, 0
-        while n < k and t < end_time:  # the loop's own test, step by step
-            t += st.dt
-            n += 1
-        return n
-
-    def _jitted_segment(self, k: int) -> None:
-        """Up to ``k`` steps through numerics.stepper.predictor_steps (and its wall
-        probe samples); a step it stops at the list check is finished in Python."""
-        ps, dom, geo, sph, nl, g, st = (self.ps, self.domain, self.geo, self.cfg.sph,
-                                        self.nlist, self.recorder.grids, self.state)
-        bounds = self._step_bounds
-        bounds[2] = bounds[5] = nl.checked_extent
-        bounds[3] = bounds[4] = math.inf
-        bounds[6], bounds[7], bounds[8], bounds[9] = 0.0, -0.0, self.balance.recut_seconds, 0.0
-        checked = nl.checked_xy
-        cx, cy = (ps.x, ps.y) if checked is None else checked
-        rec = self.recorder
-        first = len(rec.probe_times)
-        phases = np.zeros(6)
-        grid = nl.grid
-        refresh = dom.native_refresh()  # requests and statuses, then the two faces
-        done, stopped = predictor_steps(
-            k, float(st.dt), self._jit_mpi, *refresh[:2], *self._jit_handles, *refresh[2:],
-            ps.x, ps.y, ps.vx, ps.vy, ps.rho, ps.ax,
-            ps.ay, ps.drho, ps.kind, ps.vxe, ps.vye, ps.rhoe, ps.p, ps.pob2, ps.cs, ps.m,
-            ps.xb, ps.yb, cx, cy, checked is not None, nl.checked_extent, geo.skin,
-            nl.max_motion, ps.n_local, ps.n_total, nl.pair_start, nl.pair_j, geo.kernel_code,
-            geo.h, geo.support, sph.alpha, sph.viscosity_eps, geo.grad_scale, self._delta_hc,
-            self._class_constants, self._skin_tuners[(True, True)].skip, sph.rho0, sph.c0,
-            self.b, self.p_min, *self.fixes.wall_density, self.fixes.wall_backstop,
-            self.geo.wall_y,
-            bounds, self._jit_reduced, g.sample_sets, dom.image_of, grid.cell_start,
-            grid.cell_index, grid.x0, grid.y0, grid.size, grid.ncx, grid.ncy,
-            rec.probe_buffer[first:first + k], phases)
-        for _ in range(done):  # as the Python steps add them
-            st.step += 1
-            st.time += st.dt
-            rec.probe_times.append(st.time)
-        if done:
-            self.moved2 = float(self._jit_reduced[0])
-        for name, i in (("integrate", INTEGRATE), ("ghosts", GHOSTS),
-                        ("neighbour", NEIGHBOUR), ("rates", RATES), ("probe", PROBE)):
-            self.timers.add(name, float(phases[i]))
-        dom.wait_seconds += float(phases[WAITS])
-        if stopped:
-            self.advance(reduced=self._jit_reduced)
-            self.recorder.track_peak(self.ps, self.nlist, self.moved2)
