@@ -4,12 +4,16 @@ Each repeat runs every case once with this tree and once with the other (``--aga
 DIR``: a checkout of another commit, put first on PYTHONPATH with the same venv),
 alternating, so that the host's noise hits both; the table reports medians of the
 loop seconds (summary.json ``wall_seconds``) and of the whole process, their ratio
-(this / other), and whether the runs agree in steps, collapse time, peak wall pressure
-and wall impulse. The cases:
+(this / other) and the median of the repeats' ratios, and whether all runs agree in
+steps, collapse time, peak wall pressure and wall impulse (on two ranks the default
+``parallel.balance = "time"`` cuts the slabs by measured speeds, so two runs of one tree
+may differ by round-off there). The cases:
 
 - ``paper``: the paper's method (``--preset paper``), gamma = 1.2, 5 MPa, R_S = 4 R0,
   R0/dL 40, full domain, 2000 steps of 1e-10 s (benchmarks/lammps_bench.py's scene);
-- ``default``: ``sphmpi run`` with every default (the scene ``make run`` runs).
+- ``default``: ``sphmpi run`` with every default (the scene ``make run`` runs);
+- ``paper_small``: ``paper`` at R0/dL 5 (~800 particles), where the step's fixed cost
+  (the interpreter, numba's dispatch, MPI) outweighs its kernels' work.
 
 Usage:
 
@@ -39,6 +43,10 @@ CASES = {
                         "scene.symmetry=none", "scene.resolution=40",
                         f"time.t_end={1999.5e-10:.17g}"]),
     "default": (None, []),
+    # the same at R0/dL 5 (~800 particles): what a step costs besides its kernels' work
+    "paper_small": ("paper", ["scene.standoff=1.2", "scene.p_inf=5e6",
+                              "scene.liquid_radius=4.0", "scene.symmetry=none",
+                              "scene.resolution=5", f"time.t_end={1999.5e-10:.17g}"]),
 }
 #: summary.json values two runs must share to count as the same run
 AGREE = ("n_steps", "collapse_time", "peak_wall_pressure", "wall_impulse")
@@ -84,7 +92,7 @@ def main() -> None:
     ap.add_argument("--against", required=True, type=Path, help="the other checkout")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--cases", nargs="+", default=["paper", "default"], choices=list(CASES))
     ap.add_argument("--out", default="benchmarks/results/one_step.md")
     args = ap.parse_args()
     trees = {"this": HERE, "other": args.against.resolve()}
@@ -116,17 +124,19 @@ def main() -> None:
         "repeats; loop = summary.json `wall_seconds`, process = the whole `mpiexec` command.",
         "",
         "| case | ranks | loop this [s] | loop other [s] | loop this / other | "
-        "process this [s] | process other [s] | process this / other | same run |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "median of the repeats' loop ratios | process this [s] | process other [s] | "
+        "process this / other | same run |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in args.cases:
         for ranks in args.ranks:
             a, b = runs[(case, ranks, "this")], runs[(case, ranks, "other")]
             la, lb = (statistics.median(r["loop"] for r in x) for x in (a, b))
             pa, pb = (statistics.median(r["process"] for r in x) for x in (a, b))
+            paired = statistics.median(x["loop"] / y["loop"] for x, y in zip(a, b))
             same = all(r[k] == a[0][k] for r in a + b for k in AGREE)
             lines.append(f"| {case} | {ranks} | {la:.3f} | {lb:.3f} | **{la / lb:.3f}** | "
-                         f"{pa:.3f} | {pb:.3f} | {pa / pb:.3f} | "
+                         f"{paired:.3f} | {pa:.3f} | {pb:.3f} | {pa / pb:.3f} | "
                          f"{'yes' if same else 'no'} |")
     lines += ["", "All loops [s]: " + json.dumps(
         {f"{c} {n} {t}": [round(r["loop"], 3) for r in v] for (c, n, t), v in runs.items()})]
