@@ -80,11 +80,12 @@ campaign-resolution campaign-standoff campaign-highres campaign-levels: campaign
 	$(BIN)/sphmpi campaign run campaigns/$*.toml --jobs 1 --out $(OUT)/campaigns/$*
 
 # The spherical cavity (the axisymmetric scene) against gamma at 5 and 50 MPa, and its chart
+# and table on the validation page (docs/figures/axisymmetric_standoff.png and .csv)
 campaign-axisymmetric: $(STAMP)
 	$(BIN)/sphmpi campaign run campaigns/axisymmetric_standoff.toml --jobs 1 \
 		--out $(OUT)/campaigns/axisymmetric_standoff
 	$(BIN)/sphmpi chart standoff $(OUT)/campaigns/axisymmetric_standoff/cube.nc \
-		-o $(OUT)/campaigns/axisymmetric_standoff/standoff.png
+		-o docs/figures/axisymmetric_standoff.png
 
 # Grid convergence of the wall load (GCI on R0/dL 20 / 40 / 80, and 40 / 80 / 160 at gamma 1.2,
 # 5 MPa; the R0/dL 160 cases take tens of minutes on 2 ranks), the same 40 / 80 / 160 triplet
