@@ -49,7 +49,7 @@ TABLES: list[tuple[str, str, str]] = [
 
 #: tables kept as records of single measurements, linked rather than copied
 LINKED: list[tuple[str, str]] = [
-    ("lammps_r40.md", "the LAMMPS comparison at R0/dL 40 alone, 5 repeats"),
+    ("lammps_r40.md", "the LAMMPS comparison at R0/dL 40 alone"),
     ("lammps_r133.md", "the LAMMPS comparison at R0/dL 133 alone"),
     ("lammps_tts.md", "a time-to-solution comparison with LAMMPS of an earlier commit"),
     ("throughput_before.md", "the throughput bench on the kernels before their tuning"),
