@@ -120,10 +120,10 @@ class WallLoad:
                 self.last_loud_time = time
             if force > self.peak_force:
                 self.peak_force, self.peak_force_time = force, time
-            half_dts[i] = 0.5 * (time - last_time)  # NaN before the first sample
+            half_dt = half_dts[i] = 0.5 * (time - last_time)  # NaN before the first sample
             if math.isfinite(last_time):
-                self.impulse += half_dts[i] * (max(probe - p_inf, 0.0)
-                                               + max(last_probe - p_inf, 0.0))
+                self.impulse += half_dt * (max(probe - p_inf, 0.0)
+                                           + max(last_probe - p_inf, 0.0))
             last_time, last_probe = time, probe
         fold_line_samples(lines, p_inf, half_dts, self.peak_profile, self.impulse_profile,
                           self.last_line)
